@@ -24,8 +24,10 @@ class CableAnalysis:
 
     nodes: static node positions [m], shape (n_elements + 1, 2), from the lower end.
     tension: static element tensions [N], shape (n_elements,).
-    M, K, C: free-DOF mass [kg], stiffness [N/m] and damping [N s/m] matrices (2 n_elements square).
-    periods: undamped eigenperiods [s] in increasing frequency; shapes: mass-normalised mode shapes (columns).
+    M, K, C: mass [kg], stiffness [N/m] and damping [N s/m] matrices of all 2 (n_elements + 1) DOFs
+    (x, z per node from the lower end); the lower end is fixed for the modes, see :attr:`free`.
+    periods: undamped eigenperiods [s] in increasing frequency; shapes: mass-normalised mode shapes (columns,
+    free DOFs only).
     """
 
     parameters: dict
@@ -38,10 +40,16 @@ class CableAnalysis:
     shapes: np.ndarray
 
     @property
+    def free(self) -> slice:
+        """Rows/columns of the free DOFs (nodes 1..n) in M, K, C."""
+        return slice(2, None)
+
+    @property
     def damping_ratios(self) -> np.ndarray:
         """Modal damping ratios phi_i^T C phi_i / (2 omega_i) of the Rayleigh damping (mass-normalised modes)."""
         omega = 2 * np.pi / self.periods
-        return np.einsum("ji,jk,ki->i", self.shapes, self.C, self.shapes) / (2 * omega)
+        C = self.C[self.free, self.free]
+        return np.einsum("ji,jk,ki->i", self.shapes, C, self.shapes) / (2 * omega)
 
     def axial_fraction(self) -> np.ndarray:
         """Share of each mode's kinetic energy in motion along the static tangent (1 axial, 0 transverse)."""
@@ -74,7 +82,7 @@ def analyse_cable(parameters: dict | None = None, n_modes: int | None = 15) -> C
         if nf <= 0:
             raise FMUError("CableSegment.fmu: the instance is not initialised")
         ne = nf // 2
-        M, K, C = (np.zeros((nf, nf)) for _ in range(3))
+        M, K, C = (np.zeros((nf + 2, nf + 2)) for _ in range(3))
         X, N = np.zeros(2 * (ne + 1)), np.zeros(ne)
         dbl = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
         lib.fmicpem_cable_matrices.argtypes = [ctypes.c_void_p, dbl, dbl, dbl]
@@ -82,5 +90,5 @@ def analyse_cable(parameters: dict | None = None, n_modes: int | None = 15) -> C
         if lib.fmicpem_cable_matrices(comp, M, K, C) or lib.fmicpem_cable_static(comp, X, N):
             raise FMUError("CableSegment.fmu: the FMU did not export its matrices")
     subset = None if n_modes is None else (0, min(n_modes, nf) - 1)
-    eigvals, shapes = scipy.linalg.eigh(K, M, subset_by_index=subset)
+    eigvals, shapes = scipy.linalg.eigh(K[2:, 2:], M[2:, 2:], subset_by_index=subset)
     return CableAnalysis(parameters, X.reshape(-1, 2), N, M, K, C, 2 * np.pi / np.sqrt(eigvals), shapes)

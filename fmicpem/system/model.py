@@ -12,11 +12,13 @@ Signals are in the units of the FMU variables (SI expected); time is in seconds.
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass, field
 import zipfile
+from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from urllib.parse import unquote, urlparse
 from urllib.request import url2pathname
+
+import numpy as np
 
 from fmicpem.artefacts.spec import ArtefactSpec
 
@@ -87,6 +89,9 @@ class Connection:
 
     def __post_init__(self) -> None:
         self.start, self.end = tuple(self.start), tuple(self.end)
+        for port in (self.start, self.end):
+            if len(port) != 2 or not all(isinstance(p, str) and p for p in port):
+                raise SystemDescriptionError(f"a port is (component, variable), got {port!r}")
 
     @property
     def name(self) -> str:
@@ -101,6 +106,8 @@ class ChainSpec:
     The elementary ``artefacts`` apply in list order (the first acts on the sent signal ``y``, the last
     produces the received ``u``) and share their events across the vector components, e.g. one delay and
     one signal-loss process for both force components fx and fz. One connection is the scalar case.
+    Per-component parameters (:data:`~fmicpem.artefacts.spec.PER_COMPONENT`) may list one value per
+    connection; tuples and arrays are stored as lists (copies of the given specs).
     """
 
     name: str
@@ -109,7 +116,8 @@ class ChainSpec:
 
     def __post_init__(self) -> None:
         self.connections = list(self.connections)
-        self.artefacts = list(self.artefacts)
+        self.artefacts = [ArtefactSpec(a.kind, {k: list(v) if isinstance(v, (tuple, np.ndarray)) else v
+                                                for k, v in a.params.items()}) for a in self.artefacts]
 
 
 @dataclass

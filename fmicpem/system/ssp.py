@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 import zipfile
 from functools import lru_cache
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from urllib.parse import unquote
 
 import fmpy
@@ -94,6 +94,11 @@ def _num(x: float | None) -> str | None:
     return "NaN" if math.isnan(x) else ("INF" if x > 0 else "-INF") if math.isinf(x) else repr(x)
 
 
+def _param(value: float | list[float]) -> str:
+    """An artefact parameter: a number, or ``[a, b, ...]`` for one value per vector component."""
+    return f"[{', '.join(_num(v) for v in value)}]" if isinstance(value, list) else _num(value)
+
+
 def _type(value: Value) -> str:
     return next(name for kind, name in _TYPES if isinstance(value, kind))
 
@@ -111,7 +116,8 @@ def _annotation(parent: etree._Element) -> etree._Element:
 def _linear(chain: ChainSpec) -> dict[str, str] | None:
     """``factor``/``offset`` attributes when ``chain`` is one connection with [gain], [bias] or [gain, bias]."""
     kinds = [a.kind for a in chain.artefacts]
-    if len(chain.connections) != 1 or kinds not in (["gain"], ["bias"], ["gain", "bias"]):
+    scalar = all(not isinstance(v, list) for a in chain.artefacts for v in a.params.values())
+    if len(chain.connections) != 1 or kinds not in (["gain"], ["bias"], ["gain", "bias"]) or not scalar:
         return None
     params = {a.kind: a.params for a in chain.artefacts}
     return {k: _num(v) for k, v in (("factor", params.get("gain", {}).get("factor")),
@@ -141,12 +147,13 @@ def _ssd_bytes(system: System) -> bytes:
     ours = _sub(_annotation(sys_el), "fmicpem:System", version=FORMAT_VERSION, absTol=_num(system.abs_tol),
                 relTol=_num(system.rel_tol))
     for ch in system.chains:
-        chain_el = _sub(ours, "fmicpem:Chain", name=ch.name, transformation=LINEAR if _linear(ch) else None)
+        is_linear = ch.connections[0] in linear
+        chain_el = _sub(ours, "fmicpem:Chain", name=ch.name, transformation=LINEAR if is_linear else None)
         for name in ch.connections:
             _sub(chain_el, "fmicpem:Signal", connection=name)
-        for artefact in [] if _linear(ch) else ch.artefacts:
+        for artefact in [] if is_linear else ch.artefacts:
             _sub(chain_el, "fmicpem:Artefact", kind=artefact.kind,
-                 **{k: _num(v) for k, v in artefact.params.items()})
+                 **{k: _param(v) for k, v in artefact.params.items()})
     for bond in system.bonds:
         bond_el = _sub(ours, "fmicpem:Bond", name=bond.name)
         for role, names in (("Effort", bond.effort), ("Flow", bond.flow)):
@@ -174,6 +181,13 @@ def _write_component(elements: etree._Element, component: Component, connections
         parameters = _sub(parameter_set, "ssv:Parameters")
         for key, value in component.parameters.items():
             _sub(_sub(parameters, "ssv:Parameter", name=key), f"ssv:{_type(value)}", value=_text(value))
+
+
+def _parse_param(text: str) -> float | list[float]:
+    text = text.strip()
+    if text.startswith("[") and text.endswith("]"):
+        return [float(v) for v in text[1:-1].split(",")] if text[1:-1].strip() else []
+    return float(text)
 
 
 @lru_cache(maxsize=None)
@@ -205,7 +219,7 @@ class _Reader:
         try:
             if self.archive:
                 with zipfile.ZipFile(self.path) as zf:
-                    return zf.read(source)
+                    return zf.read(str(PurePosixPath(unquote(source))))
             return (self.path.parent / unquote(source) if source else self.path).read_bytes()
         except (OSError, KeyError) as error:
             raise SystemDescriptionError(f"{self.label}: cannot read {source or ''}: {error}") from None
@@ -338,7 +352,7 @@ class _Reader:
                 for a in children:
                     if a.tag == _q("fmicpem:Artefact"):
                         chain.artefacts.append(ArtefactSpec(self._attr(a, "kind"), {
-                            k: self._attr(a, k, float) for k in a.attrib if k != "kind"}))
+                            k: self._attr(a, k, _parse_param) for k in a.attrib if k != "kind"}))
                     elif a.tag != _q("fmicpem:Signal"):
                         self._fail(a, f"unexpected <{etree.QName(a).localname}> in chain '{chain.name}'")
                 self._link(el, chain, linear)

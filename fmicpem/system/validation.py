@@ -7,10 +7,11 @@ import math
 import zipfile
 from collections import Counter
 
+import numpy as np
 from fmpy import read_model_description
 
-from fmicpem.artefacts.spec import PARAMETERS
-from fmicpem.system.model import Component, System, SystemDescriptionError
+from fmicpem.artefacts import PER_COMPONENT, ArtefactError, ArtefactSpec, make_artefact
+from fmicpem.system.model import ChainSpec, Component, System, SystemDescriptionError
 
 
 def validate_system(system: System, check_fmus: bool = False) -> None:
@@ -65,8 +66,6 @@ def _check_connections(system: System) -> None:
     outputs: dict[tuple[str, str], str] = {}
     for c in system.connections:
         for port in (c.start, c.end):
-            if len(port) != 2 or not all(isinstance(p, str) and p for p in port):
-                _fail(f"connection {c.name}: a port must be (component, variable), got {port!r}")
             if port[0] not in components:
                 _fail(f"connection {c.name}: unknown component '{port[0]}'")
             if port[1] in components[port[0]].parameters:
@@ -88,6 +87,8 @@ def _check_chains(system: System) -> None:
         if not ch.connections:
             _fail(f"chain '{ch.name}' lists no connection")
         for name in ch.connections:
+            if ch.connections.count(name) > 1:
+                _fail(f"chain '{ch.name}' lists connection {name} twice")
             if name not in connections:
                 _fail(f"chain '{ch.name}': unknown connection {name}")
             if name in member:
@@ -97,24 +98,21 @@ def _check_chains(system: System) -> None:
                 _fail(f"connection {name} is listed by chain '{ch.name}' but its chain is "
                       f"{connections[name].chain!r}")
         for artefact in ch.artefacts:
-            _check_artefact(ch.name, artefact.kind, artefact.params)
+            _check_artefact(ch, artefact)
     for c in system.connections:
         if c.chain is not None and c.name not in member:
             _fail(f"connection {c.name}: chain '{c.chain}' does not exist or does not list it")
 
 
-def _check_artefact(chain: str, kind: str, params: dict[str, float]) -> None:
-    if kind not in PARAMETERS:
-        _fail(f"chain '{chain}': unknown artefact kind '{kind}' (known: {', '.join(PARAMETERS)})")
-    required, optional = PARAMETERS[kind]
-    for key in required:
-        if key not in params:
-            _fail(f"chain '{chain}': artefact '{kind}' misses parameter '{key}'")
-    for key, value in params.items():
-        if key not in required + optional:
-            _fail(f"chain '{chain}': artefact '{kind}' has no parameter '{key}'")
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value):
-            _fail(f"chain '{chain}': artefact '{kind}' parameter '{key}' must be a number, got {value!r}")
+def _check_artefact(chain: ChainSpec, artefact: ArtefactSpec) -> None:
+    try:
+        make_artefact(artefact)
+    except ArtefactError as error:
+        _fail(f"chain '{chain.name}': {error}")
+    for key, value in artefact.params.items():
+        if key in PER_COMPONENT and np.ndim(value) == 1 and len(value) != len(chain.connections):
+            _fail(f"chain '{chain.name}': {artefact.kind} {key} has {len(value)} values for "
+                  f"{len(chain.connections)} connections")
 
 
 def _check_bonds(system: System) -> None:

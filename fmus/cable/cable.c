@@ -15,6 +15,8 @@
  * unconditionally stable, second order, no numerical damping) with ceil(h / max_internal_step) sub-steps,
  * fixed-point iterations on the drag at the end of each sub-step, and the prescribed inputs following their
  * linear ramps (fmi2SetRealInputDerivatives); the lower-end acceleration is the slope of its velocity ramp.
+ * The accelerations are recomputed from the equations of motion at the start of every communication step
+ * (consistent_acceleration), so that jumps of the inputs' slopes between steps stay second-order accurate.
  * FMU state: u, v, a of the free DOFs and the lower-end displacement (3 nf + 2 values).
  */
 #include <math.h>
@@ -36,6 +38,7 @@ typedef struct {
     double *D0;                /* static drag per global DOF [ng] */
     double *M, *K, *C;         /* global bands [ng * W] */
     double *Keff, h_keff;      /* factor of the free block of K + 2/h C + 4/h^2 M for sub-step h_keff */
+    double *Mf;                /* Cholesky factor of the free block of M */
     double F0[2];              /* static top force */
     double Rs[2];              /* static force of the segment on its support */
     double *work;              /* scratch [6 * ng] */
@@ -247,10 +250,34 @@ static void drag_increment(const Cable *cb, const double vb[2], const double *v,
     for (size_t j = 0; j < cb->nf; j++) out[j] = D[j + 2] - cb->D0[j + 2];
 }
 
+/* Free-DOF accelerations from the equations of motion at the current time, state and inputs:
+ * M_ff a = f_top + dD - C_ff v - K_ff u - M_fb a_b - C_fb v_b - K_fb u_b. Called at the start of every
+ * communication step, so that input discontinuities between steps (a new ramp slope of the lower-end
+ * velocity, or inputs set by a master that does not ramp them) do not leave Newmark with an inconsistent
+ * acceleration; with continuous inputs it reproduces Newmark's own end-of-step acceleration. */
+static void consistent_acceleration(Instance *in, Cable *cb) {
+    size_t nf = cb->nf;
+    double *u = in->x, *v = u + nf, *a = v + nf, *ub = a + nf, *tmp = cb->work + 4 * cb->ng;
+    double vb[2] = {in->r[VR_vx_bottom], in->r[VR_vz_bottom]}, ab[2] = {in->der[VR_vx_bottom], in->der[VR_vz_bottom]};
+    double f[2];
+    drag_increment(cb, vb, v, a);
+    top_force_dynamic(in, cb, 0.0, f);
+    a[nf - 2] += f[0];
+    a[nf - 1] += f[1];
+    band_matvec(cb->C, 2, nf, v, tmp);
+    for (size_t j = 0; j < nf; j++) a[j] -= tmp[j];
+    band_matvec(cb->K, 2, nf, u, tmp);
+    for (size_t j = 0; j < nf; j++) a[j] -= tmp[j];
+    coupling(cb, cb->M, ab, a, -1.0);
+    coupling(cb, cb->C, vb, a, -1.0);
+    coupling(cb, cb->K, ub, a, -1.0);
+    band_solve(cb->Mf + 2 * W, nf, a);
+}
+
 int model_init(Instance *in) {
     Cable *cb = (Cable *)calloc(1, sizeof(Cable));
     size_t ne = (size_t)in->iv[VI_n_elements];
-    double ang = in->r[VR_top_angle] * PI / 180.0, *u, *v, *a, *mf, vb[2], f[2];
+    double ang = in->r[VR_top_angle] * PI / 180.0;
     if (!cb) return 1;
     in->model = cb;
     cb->ne = ne; cb->nn = ne + 1; cb->ng = 2 * cb->nn; cb->nf = 2 * ne;
@@ -278,24 +305,14 @@ int model_init(Instance *in) {
     assemble_dynamics(in, cb);
     cb->h_keff = -1.0;
     if (fmu_alloc_state(in, 3 * cb->nf + 2)) return 1;
-    /* initial acceleration from the equations of motion at rest with the initial inputs */
-    u = in->x; v = u + cb->nf; a = v + cb->nf;
-    vb[0] = in->r[VR_vx_bottom]; vb[1] = in->r[VR_vz_bottom];
-    drag_increment(cb, vb, v, a);
-    top_force_dynamic(in, cb, 0.0, f);
-    a[cb->nf - 2] += f[0];
-    a[cb->nf - 1] += f[1];
-    coupling(cb, cb->C, vb, a, -1.0);
-    mf = (double *)malloc(cb->ng * W * sizeof(double));
-    if (!mf) return 1;
-    memcpy(mf, cb->M, cb->ng * W * sizeof(double));
-    if (band_cholesky(mf + 2 * W, cb->nf)) {
-        free(mf);
+    cb->Mf = (double *)malloc(cb->ng * W * sizeof(double));
+    if (!cb->Mf) return 1;
+    memcpy(cb->Mf, cb->M, cb->ng * W * sizeof(double));
+    if (band_cholesky(cb->Mf + 2 * W, cb->nf)) {
         fmu_log(in, fmi2Error, "logError", "mass matrix is not positive definite");
         return 1;
     }
-    band_solve(mf + 2 * W, cb->nf, a);
-    free(mf);
+    consistent_acceleration(in, cb);
     return 0;
 }
 
@@ -303,7 +320,7 @@ void model_free(Instance *in) {
     Cable *cb = (Cable *)in->model;
     if (!cb) return;
     free(cb->X); free(cb->D0); free(cb->N); free(cb->len); free(cb->tx); free(cb->tz); free(cb->cdh);
-    free(cb->uc); free(cb->M); free(cb->K); free(cb->C); free(cb->Keff); free(cb->work);
+    free(cb->uc); free(cb->M); free(cb->K); free(cb->C); free(cb->Keff); free(cb->Mf); free(cb->work);
     free(cb);
     in->model = NULL;
 }
@@ -320,7 +337,7 @@ static int newmark(Instance *in, Cable *cb, double s, double h) {
     double *u = in->x, *v = u + nf, *a = v + nf, *ub = a + nf;
     double *known = cb->work + 4 * cb->ng, *sol = cb->work + 5 * cb->ng;
     double *tmp = cb->work + cb->ng, *v1 = cb->work; /* drag_increment uses work[2ng..4ng) */
-    double vb0[2], vb1[2], ab[2], ub1[2], f[2], diff = 0.0, vmax;
+    double vb0[2], vb1[2], ab[2], ub1[2], f[2], diff = INFINITY, last, vmax;
     int it;
     ab[0] = in->der[VR_vx_bottom]; ab[1] = in->der[VR_vz_bottom];
     for (int i = 0; i < 2; i++) {
@@ -330,11 +347,14 @@ static int newmark(Instance *in, Cable *cb, double s, double h) {
         ub1[i] = ub[i] + 0.5 * h * (vb0[i] + vb1[i]);
     }
     if (h != cb->h_keff) factor_keff(cb, h);
-    for (size_t j = 0; j < nf; j++) tmp[j] = 4.0 / (h * h) * u[j] + 4.0 / h * v[j] + a[j];
+    /* incremental form (less cancellation): Keff du = f1 - K u0 + M (4/h v0 + a0) + C v0 + dD(v1),
+     * then a1 = 4/h^2 du - 4/h v0 - a0 and v1 = 2/h du - v0 */
+    for (size_t j = 0; j < nf; j++) tmp[j] = 4.0 / h * v[j] + a[j];
     band_matvec(cb->M, 2, nf, tmp, known);
-    for (size_t j = 0; j < nf; j++) tmp[j] = 2.0 / h * u[j] + v[j];
-    band_matvec(cb->C, 2, nf, tmp, sol);
+    band_matvec(cb->C, 2, nf, v, sol);
     for (size_t j = 0; j < nf; j++) known[j] += sol[j];
+    band_matvec(cb->K, 2, nf, u, sol);
+    for (size_t j = 0; j < nf; j++) known[j] -= sol[j];
     coupling(cb, cb->M, ab, known, -1.0);
     coupling(cb, cb->C, vb1, known, -1.0);
     coupling(cb, cb->K, ub1, known, -1.0);
@@ -346,15 +366,16 @@ static int newmark(Instance *in, Cable *cb, double s, double h) {
         drag_increment(cb, vb1, v1, tmp);
         for (size_t j = 0; j < nf; j++) sol[j] = known[j] + tmp[j];
         band_solve(cb->Keff + 2 * W, nf, sol);
+        last = diff;
         diff = 0.0; vmax = 1e-3;
         for (size_t j = 0; j < nf; j++) {
-            double a1 = 4.0 / (h * h) * (sol[j] - u[j]) - 4.0 / h * v[j] - a[j];
-            double vn = v[j] + 0.5 * h * (a[j] + a1);
+            double vn = 2.0 / h * sol[j] - v[j];
             diff = fmax(diff, fabs(vn - v1[j]));
             vmax = fmax(vmax, fabs(vn));
             v1[j] = vn;
         }
-        if (diff <= 1e-13 * vmax) break;
+        /* converged, or stalled at round-off (no longer decreasing while already tiny) */
+        if (diff <= 1e-13 * vmax || (it > 2 && diff >= last && diff <= 1e-10 * vmax)) break;
     }
     if (it == 50 || !isfinite(diff)) {
         fmu_log(in, fmi2Error, "logError", "drag iterations did not converge at t = %g (sub-step %g s): reduce "
@@ -362,10 +383,10 @@ static int newmark(Instance *in, Cable *cb, double s, double h) {
         return 1;
     }
     for (size_t j = 0; j < nf; j++) {
-        double a1 = 4.0 / (h * h) * (sol[j] - u[j]) - 4.0 / h * v[j] - a[j];
-        v[j] = v[j] + 0.5 * h * (a[j] + a1);
+        double a1 = 4.0 / (h * h) * sol[j] - 4.0 / h * v[j] - a[j];
+        v[j] = 2.0 / h * sol[j] - v[j];
         a[j] = a1;
-        u[j] = sol[j];
+        u[j] += sol[j];
     }
     ub[0] = ub1[0];
     ub[1] = ub1[1];
@@ -378,6 +399,7 @@ int model_step(Instance *in, double h) {
     double sub;
     if (n < 1) n = 1;
     sub = h / n;
+    consistent_acceleration(in, cb);
     for (int i = 0; i < n; i++)
         if (newmark(in, cb, i * sub, sub)) return 1;
     return 0;
@@ -434,16 +456,17 @@ int fmicpem_cable_free_dofs(fmi2Component c) {
     return (in->phase == 2 && in->model) ? (int)((Cable *)in->model)->nf : -1;
 }
 
-/* Dense row-major free-DOF mass, stiffness and damping matrices (nf x nf each); returns 0 on success. */
+/* Dense row-major mass, stiffness and damping matrices of all 2 (n+1) DOFs, lower end (node 0) first; the free
+ * DOFs are rows/columns 2.. . Returns 0 on success. */
 int fmicpem_cable_matrices(fmi2Component c, double *M, double *K, double *C) {
     Instance *in = (Instance *)c;
     Cable *cb = (Cable *)in->model;
     if (in->phase != 2 || !cb) return 1;
-    for (size_t i = 0; i < cb->nf; i++)
-        for (size_t j = 0; j < cb->nf; j++) {
-            M[i * cb->nf + j] = band_get(cb->M, cb->ng, i + 2, j + 2);
-            K[i * cb->nf + j] = band_get(cb->K, cb->ng, i + 2, j + 2);
-            C[i * cb->nf + j] = band_get(cb->C, cb->ng, i + 2, j + 2);
+    for (size_t i = 0; i < cb->ng; i++)
+        for (size_t j = 0; j < cb->ng; j++) {
+            M[i * cb->ng + j] = band_get(cb->M, cb->ng, i, j);
+            K[i * cb->ng + j] = band_get(cb->K, cb->ng, i, j);
+            C[i * cb->ng + j] = band_get(cb->C, cb->ng, i, j);
         }
     return 0;
 }

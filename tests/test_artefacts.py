@@ -1,0 +1,443 @@
+"""Tests of fmicpem.artefacts: elementary artefact blocks and chains (thesis Table 3.1, Example 13, Algorithm 1)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from fmicpem.artefacts import PARAMETERS, ArtefactChain, ArtefactError, ArtefactSpec, make_artefact
+
+S = ArtefactSpec
+
+
+def run(specs, x, dt, seed=0, connection="ship.f->rig.f"):
+    """Feed the samples x (shape (n+1,) or (n+1, m)) through a fresh chain, one step each; return outputs."""
+    x = np.asarray(x, dtype=float)
+    if x.ndim == 1:
+        x = x[:, None]
+    chain = ArtefactChain.from_specs(specs)
+    chain.reset(dt, len(x) - 1, seed, connection)
+    return np.array([chain.step(k, xk) for k, xk in enumerate(x)]), chain
+
+
+def sine_fit(t, y, omega):
+    """Amplitude and phase of the best fit y ~ A sin(omega t + phase)."""
+    basis = np.column_stack((np.sin(omega * t), np.cos(omega * t)))
+    (a, b), *_ = np.linalg.lstsq(basis, y, rcond=None)
+    return np.hypot(a, b), np.arctan2(b, a)
+
+
+# ---------------------------------------------------------------------------------------------- pointwise
+
+
+def test_empty_chain_is_fifo_identity_and_returns_new_arrays():
+    """An empty chain returns its input unchanged, as a new array that does not alias the caller's input."""
+    chain = ArtefactChain()
+    chain.reset(0.1, 3, 0, "c")
+    x = np.array([1.0, -2.0])
+    y = chain.step(0, x)
+    assert np.array_equal(y, x) and not np.shares_memory(x, y)
+    x[0] = 5.0
+    assert y[0] == 1.0
+
+
+def test_gain_and_bias_scalar_and_per_component():
+    """gain and bias act componentwise; a scalar parameter applies to every component."""
+    x = np.random.default_rng(1).normal(size=(6, 3))
+    y, _ = run([S("gain", {"factor": [1.0, 2.0, -3.0]}), S("bias", {"value": 0.5})], x, 0.1)
+    assert np.array_equal(y, x * np.array([1.0, 2.0, -3.0]) + 0.5)
+    y, _ = run([S("gain", {"factor": 2.0}), S("bias", {"value": [0.0, 1.0, 2.0]})], x, 0.1)
+    assert np.array_equal(y, 2.0 * x + np.array([0.0, 1.0, 2.0]))
+
+
+def test_quantisation_exact():
+    """Quantisation rounds to the nearest multiple of the resolution, per component."""
+    x = np.array([[0.26, -0.26, 0.14], [1.04, -0.049, 0.0]])
+    y, _ = run([S("quantisation", {"resolution": [0.1, 0.1, 0.5]})], x, 0.1)
+    np.testing.assert_allclose(y, [[0.3, -0.3, 0.0], [1.0, 0.0, 0.0]], rtol=0, atol=1e-15)
+    x = np.random.default_rng(2).normal(size=1000)
+    y, _ = run([S("quantisation", {"resolution": 0.03})], x, 0.1)
+    n = y[:, 0] / 0.03
+    assert np.allclose(n, np.round(n), rtol=0, atol=1e-9)
+    assert np.all(np.abs(y[:, 0] - x) <= 0.015 + 1e-12)
+
+
+def test_saturation_exact():
+    """Saturation clips to [lower, upper]; each bound may be omitted or given per component."""
+    x = np.linspace(-3, 3, 13)
+    assert np.array_equal(run([S("saturation", {"lower": -1, "upper": 2})], x, 0.1)[0][:, 0], np.clip(x, -1, 2))
+    assert np.array_equal(run([S("saturation", {"lower": -1})], x, 0.1)[0][:, 0], np.maximum(x, -1))
+    assert np.array_equal(run([S("saturation", {"upper": 0.5})], x, 0.1)[0][:, 0], np.minimum(x, 0.5))
+    xv = np.column_stack((x, x))
+    y, _ = run([S("saturation", {"lower": [-1, -2], "upper": 1})], xv, 0.1)
+    assert np.array_equal(y, np.column_stack((np.clip(x, -1, 1), np.clip(x, -2, 1))))
+
+
+# ----------------------------------------------------------------------------------- delay, ZOH, signal loss
+
+
+@pytest.mark.parametrize("steps", [1, 3, 17])
+def test_delay_integer_multiple_is_shifted_sinusoid(steps):
+    """A delay of an integer number of steps reproduces sin(w(t - D)) exactly, and x_0 before t = D."""
+    dt, w = 0.01, 2.3
+    t = np.arange(400) * dt
+    x = np.sin(w * t + 0.7)
+    y = run([S("delay", {"duration": steps * dt})], x, dt)[0][:, 0]
+    np.testing.assert_allclose(y[steps:], np.sin(w * (t[steps:] - steps * dt) + 0.7), rtol=0, atol=1e-12)
+    assert np.all(y[:steps] == x[0])
+
+
+@pytest.mark.parametrize("duration, steps", [(0.07, 7), (0.29, 29)])
+def test_delay_snaps_round_off_ratio_to_grid(duration, steps):
+    """A duration that is a multiple of dt up to round-off (0.07/0.01 = 7.000000000000001,
+    0.29/0.01 = 28.999999999999996) is an exact shift by that number of steps."""
+    x = np.random.default_rng(3).normal(size=80)
+    y = run([S("delay", {"duration": duration})], x, 0.01)[0][:, 0]
+    assert np.array_equal(y[steps:], x[:-steps])
+
+
+@pytest.mark.parametrize("ratio", [0.3, 2.4, 7.75])
+def test_delay_non_integer_multiple(ratio):
+    """A non-integer delay interpolates the samples linearly (exact), within (w dt)^2/8 of sin(w(t - D))."""
+    dt, w = 0.01, 3.0
+    t = np.arange(600) * dt
+    x = np.sin(w * t + 0.7)
+    delay = ratio * dt
+    y = run([S("delay", {"duration": delay})], x, dt)[0][:, 0]
+    np.testing.assert_allclose(y, np.interp(t - delay, t, x), rtol=0, atol=1e-12)  # np.interp holds x_0 for t < 0
+    late = t >= delay
+    assert np.max(np.abs(y[late] - np.sin(w * (t[late] - delay) + 0.7))) <= (w * dt) ** 2 / 8 + 1e-12
+    assert np.all(y[~late] == x[0])
+
+
+def test_delay_longer_than_run_holds_first_sample():
+    """A delay longer than the run outputs the first sample throughout."""
+    x = np.arange(20.0)
+    assert np.all(run([S("delay", {"duration": 5.0})], x, 0.1)[0] == 0.0)
+
+
+@pytest.mark.parametrize("ratio", [1.0, 3.0, 2.5, 0.4])
+def test_zoh_exact(ratio):
+    """ZOH outputs the (interpolated) input at the latest sampling instant j*period <= t_k."""
+    dt = 0.01
+    period = ratio * dt
+    t = np.arange(200) * dt
+    x = np.random.default_rng(4).normal(size=200)
+    y = run([S("zoh", {"period": period})], x, dt)[0][:, 0]
+    instants = np.arange(0, t[-1] + period, period)
+    latest = instants[np.searchsorted(instants, t + 1e-12, side="right") - 1]
+    np.testing.assert_allclose(y, np.interp(latest, t, x), rtol=0, atol=1e-12)
+    if ratio == 3.0:
+        assert np.array_equal(y, x[3 * (np.arange(200) // 3)])
+
+
+@pytest.mark.parametrize("period, steps", [(0.07, 7), (0.29, 29)])
+def test_zoh_round_off_period_samples_on_grid(period, steps):
+    """A period that is a multiple of dt up to round-off samples exactly every `steps` grid points."""
+    x = np.random.default_rng(8).normal(size=300)
+    y = run([S("zoh", {"period": period})], x, 0.01)[0][:, 0]
+    assert np.array_equal(y, x[steps * (np.arange(300) // steps)])
+
+
+def test_signal_loss_events_statistics_and_held_values():
+    """Signal loss: start frequency ~ probability among eligible steps, held steps ~ Geometric(1 - e^{-rate dt}),
+    the output equals the last pre-loss output during each loss and the input otherwise, for all components."""
+    dt, p, rate, n = 0.01, 0.02, 2.0, 200_000
+    x = np.column_stack((np.arange(n + 1.0), -np.arange(n + 1.0)))
+    y, chain = run([S("signal_loss", {"probability": p, "rate": rate})], x, dt, seed=11)
+    events = chain.blocks[0].events
+    starts = np.array([e[0] for e in events])
+    lengths = np.array([e[1] for e in events])
+    assert starts[0] >= 1 and np.all(starts[1:] >= starts[:-1] + lengths[:-1])  # no start inside a loss
+    held = np.zeros(n + 1, bool)
+    for s, length in events:
+        held[s:s + length] = True
+        assert np.all(y[s:s + length] == y[s - 1])
+    assert np.array_equal(y[~held], x[~held])
+    assert np.all(y[held] != x[held])
+    eligible = n - np.sum(lengths - 1)
+    assert abs(len(events) / eligible - p) < 5 * np.sqrt(p * (1 - p) / eligible)
+    q = -np.expm1(-rate * dt)
+    full = lengths[:-1]  # the last loss may be cut by the end of the run
+    assert abs(full.mean() - 1 / q) < 5 * np.sqrt(1 - q) / q / np.sqrt(full.size)
+    assert abs(full.mean() * dt - 1 / rate) < 0.1 / rate  # mean duration 1/rate (up to dt/2 discretisation)
+
+
+def test_signal_loss_never_with_zero_probability():
+    """probability = 0 gives no loss: the output equals the input."""
+    x = np.random.default_rng(5).normal(size=500)
+    y, chain = run([S("signal_loss", {"probability": 0.0, "rate": 1.0})], x, 0.01)
+    assert chain.blocks[0].events == () and np.array_equal(y[:, 0], x)
+
+
+# ------------------------------------------------------------------------------------------------ dynamics
+
+
+def ramp_first(t, tau):
+    """Unit-ramp response of 1/(tau s + 1) from rest."""
+    return np.where(t > 0, t - tau * (1 - np.exp(-np.maximum(t, 0) / tau)), 0.0)
+
+
+def ramp_second(t, wn, zeta):
+    """Unit-ramp response of wn^2/(s^2 + 2 zeta wn s + wn^2) from rest (poles p1 != p2 unless zeta = 1)."""
+    tp = np.maximum(t, 0.0)
+    if zeta == 1.0:
+        return np.where(t > 0, tp - 2 / wn + np.exp(-wn * tp) * (tp + 2 / wn), 0.0)
+    p1, p2 = np.roots([1.0, 2 * zeta * wn, wn * wn]).astype(complex)
+    r = tp + (p2 * np.expm1(p1 * tp) / p1 - p1 * np.expm1(p2 * tp) / p2) / (p1 - p2)
+    return np.where(t > 0, r.real, 0.0)
+
+
+def onset_step(ramp, t, dt):
+    """Response to the input 0 at t = 0 and 1 from t = dt on, linear in between (as the grid samples imply)."""
+    return (ramp(t) - ramp(t - dt)) / dt
+
+
+@pytest.mark.parametrize("tau_steps", [0.2, 1.0, 7.0])
+def test_first_order_ramp_and_step_match_analytic(tau_steps):
+    """First order: ramp and step responses equal the continuous-time solutions at the grid points."""
+    dt = 0.01
+    tau = tau_steps * dt
+    t = np.arange(300) * dt
+    spec = [S("first_order", {"time_constant": tau})]
+    np.testing.assert_allclose(run(spec, t, dt)[0][:, 0], ramp_first(t, tau), rtol=0, atol=1e-12)
+    step = (t > 0).astype(float)
+    expected = onset_step(lambda s: ramp_first(s, tau), t, dt)
+    np.testing.assert_allclose(run(spec, step, dt)[0][:, 0], expected, rtol=0, atol=1e-12)
+    assert abs(expected[-1] - 1) < 1e-9  # and it settles at unit DC gain
+
+
+def test_first_order_zero_time_constant_is_identity():
+    """time_constant = 0 passes the signal through."""
+    x = np.random.default_rng(6).normal(size=(50, 2))
+    np.testing.assert_allclose(run([S("first_order", {"time_constant": 0.0})], x, 0.01)[0], x, rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("zeta", [0.0, 0.3, 1.0, 2.0])
+def test_second_order_ramp_and_step_match_analytic(zeta):
+    """Second order: ramp and step responses equal the continuous-time solutions at the grid points."""
+    dt, wn = 0.01, 12.0
+    t = np.arange(400) * dt
+    spec = [S("second_order", {"natural_frequency": wn, "damping_ratio": zeta})]
+    np.testing.assert_allclose(run(spec, t, dt)[0][:, 0], ramp_second(t, wn, zeta), rtol=0, atol=1e-10)
+    step = (t > 0).astype(float)
+    expected = onset_step(lambda s: ramp_second(s, wn, zeta), t, dt)
+    np.testing.assert_allclose(run(spec, step, dt)[0][:, 0], expected, rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize(
+    "spec, transfer",
+    [
+        (S("first_order", {"time_constant": 0.2}), lambda s: 1 / (0.2 * s + 1)),
+        (S("second_order", {"natural_frequency": 6.0, "damping_ratio": 0.2}), lambda s: 36 / (s * s + 2.4 * s + 36)),
+    ],
+)
+def test_dynamics_sine_steady_state_matches_transfer_function(spec, transfer):
+    """Steady-state amplitude and phase of the response to a sine equal |G(jw)| and arg G(jw)."""
+    dt, w = 0.001, 5.0
+    t = np.arange(20_001) * dt
+    y = run([spec], np.sin(w * t), dt)[0][:, 0]
+    late = t > 10.0  # transients decayed (slowest: e^{-1.2 t})
+    amplitude, phase = sine_fit(t[late], y[late], w)
+    g = transfer(1j * w)
+    assert abs(amplitude / abs(g) - 1) < 1e-4  # linear interpolation of the samples: (w dt)^2/12 = 2e-6
+    assert abs(phase - np.angle(g)) < 1e-4
+
+
+def test_dynamics_start_in_equilibrium_and_act_per_component():
+    """Dynamic blocks start in equilibrium with x_0 and process each component independently."""
+    x = np.random.default_rng(7).normal(size=(80, 2)) + 3.0
+    x[:5] = x[0]
+    for spec in (S("first_order", {"time_constant": 0.05}),
+                 S("second_order", {"natural_frequency": 20.0, "damping_ratio": 0.5})):
+        y = run([spec], x, 0.01)[0]
+        np.testing.assert_allclose(y[:5], np.repeat(x[:1], 5, axis=0), rtol=1e-13)
+        for c in range(2):
+            np.testing.assert_allclose(y[:, c], run([spec], x[:, c], 0.01)[0][:, 0], rtol=0, atol=1e-14)
+
+
+# ----------------------------------------------------------------------------------------------- randomness
+
+
+def test_noise_sample_statistics():
+    """White noise: zero mean, per-component variance, no correlation between components or steps."""
+    n, variance = 40_000, np.array([0.5, 2.0])
+    y = run([S("noise", {"variance": variance.tolist()})], np.zeros((n, 2)), 0.01)[0]
+    assert np.all(np.abs(y.mean(axis=0)) < 5 * np.sqrt(variance / n))
+    assert np.all(np.abs(y.var(axis=0) / variance - 1) < 5 * np.sqrt(2 / (n - 1)))
+    z = y / np.sqrt(variance)
+    assert abs(np.mean(z[:, 0] * z[:, 1])) < 5 / np.sqrt(n)
+    assert np.all(np.abs(np.mean(z[1:] * z[:-1], axis=0)) < 5 / np.sqrt(n))
+
+
+def test_drift_variance_and_lag1_autocorrelation():
+    """Drift: stationary from the first step with variance std^2, lag-1 autocorrelation e^{-rate dt}."""
+    width, n, dt, rate, std = 2000, 200, 0.05, 2.0, 0.3
+    chain = ArtefactChain.from_specs([S("drift", {"rate": rate, "std": std})])
+    chain.reset(dt, n, 3, "c", width=width)
+    d = np.array([chain.step(k, np.zeros(width)) for k in range(n + 1)])
+    phi = np.exp(-rate * dt)
+    assert abs(d[0].var() / std**2 - 1) < 5 * np.sqrt(2 / width)
+    total = d.size
+    assert abs(np.mean(d**2) / std**2 - 1) < 5 * np.sqrt(2 / total * (1 + phi**2) / (1 - phi**2))
+    r1 = np.sum(d[1:] * d[:-1]) / np.sum(d[:-1] ** 2)
+    assert abs(r1 - phi) < 5 * np.sqrt((1 - phi**2) / total)
+
+
+MIXED = [
+    S("gain", {"factor": [1.01, 0.98]}),
+    S("noise", {"variance": 0.04}),
+    S("delay", {"duration": 0.013}),
+    S("signal_loss", {"probability": 0.05, "rate": 8.0}),
+    S("zoh", {"period": 0.025}),
+    S("first_order", {"time_constant": 0.03}),
+    S("second_order", {"natural_frequency": 30.0, "damping_ratio": 0.4}),
+    S("drift", {"rate": 0.5, "std": 0.1}),
+    S("quantisation", {"resolution": 0.001}),
+]
+MIXED_INPUT = np.column_stack((np.sin(np.arange(301) * 0.05), np.cos(np.arange(301) * 0.07)))
+
+
+def test_same_seed_same_outputs_and_realisations_depend_on_seed_connection_index():
+    """Outputs are bitwise identical for the same seed and connection, and differ when the seed, the
+    connection name or the position of the random block in the chain changes."""
+    y1 = run(MIXED, MIXED_INPUT, 0.01, seed=5, connection="a.f->b.f")[0]
+    assert np.array_equal(y1, run(MIXED, MIXED_INPUT, 0.01, seed=5, connection="a.f->b.f")[0])
+    assert not np.allclose(y1, run(MIXED, MIXED_INPUT, 0.01, seed=6, connection="a.f->b.f")[0])
+    assert not np.allclose(y1, run(MIXED, MIXED_INPUT, 0.01, seed=5, connection="a.v->b.v")[0])
+    zeros = np.zeros(100)
+    first = run([S("noise", {"variance": 1.0})], zeros, 0.01)[0]
+    second = run([S("gain", {"factor": 1.0}), S("noise", {"variance": 1.0})], zeros, 0.01)[0]
+    assert not np.allclose(first, second)
+
+
+def test_outputs_do_not_depend_on_process_hash_seed():
+    """A fresh interpreter with another PYTHONHASHSEED produces bitwise-identical outputs (stable hash)."""
+    code = (
+        "import numpy as np, sys; sys.path.insert(0, sys.argv[1]); from tests.test_artefacts import run, MIXED, "
+        "MIXED_INPUT; sys.stdout.write(run(MIXED, MIXED_INPUT, 0.01, seed=5, connection='a.f->b.f')[0].tobytes().hex())"
+    )
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ, PYTHONHASHSEED="12345")
+    out = subprocess.run([sys.executable, "-c", code, root], capture_output=True, text=True, env=env, check=True)
+    expected = run(MIXED, MIXED_INPUT, 0.01, seed=5, connection="a.f->b.f")[0]
+    assert out.stdout == expected.tobytes().hex()
+
+
+# ---------------------------------------------------------------------------------------- master protocol
+
+
+def test_iterations_with_state_restore_are_bitwise_reproducible():
+    """Iterating each step with other inputs and restoring the state (or not) before the final input gives
+    bitwise the outputs of a single pass: no random number is re-drawn, nothing depends on the iteration."""
+    reference = run(MIXED, MIXED_INPUT, 0.01, seed=2)[0]
+    rng = np.random.default_rng(0)
+    chain = ArtefactChain.from_specs(MIXED)
+    chain.reset(0.01, len(MIXED_INPUT) - 1, 2, "ship.f->rig.f")
+    for k, xk in enumerate(MIXED_INPUT):
+        s = chain.get_state()
+        trial = xk + rng.normal(size=2)
+        for _ in range(3):
+            chain.set_state(s)
+            first = chain.step(k, trial)
+            chain.set_state(s)
+            assert np.array_equal(chain.step(k, trial), first)
+        if k % 2:
+            chain.step(k, xk + 1.0)  # a repeat without set_state is allowed too
+        chain.set_state(s)
+        assert np.array_equal(chain.step(k, xk), reference[k])
+
+
+def test_rewinding_several_steps_reproduces_outputs():
+    """Restoring an older state and replaying the same inputs reproduces the outputs bitwise."""
+    chain = ArtefactChain.from_specs(MIXED)
+    chain.reset(0.01, 300, 9, "c")
+    out = [chain.step(k, MIXED_INPUT[k]) for k in range(21)]
+    s = chain.get_state()
+    out += [chain.step(k, MIXED_INPUT[k]) for k in range(21, 60)]
+    chain.set_state(s)
+    replay = [chain.step(k, MIXED_INPUT[k]) for k in range(21, 60)]
+    assert np.array_equal(np.array(out[21:]), np.array(replay))
+
+
+def test_protocol_errors():
+    """Misuse raises ArtefactError: step before reset, skipped or out-of-range index, wrong shape, restoring
+    a later state, per-component parameter of the wrong length (at reset with width, or at step 0)."""
+    chain = ArtefactChain.from_specs([S("gain", {"factor": [1.0, 2.0]})])
+    with pytest.raises(ArtefactError, match="reset"):
+        chain.step(0, np.ones(2))
+    chain.reset(0.1, 2, 0, "c")
+    with pytest.raises(ArtefactError, match="out of order"):
+        chain.step(1, np.ones(2))
+    with pytest.raises(ArtefactError, match="factor has 2 components"):
+        chain.step(0, np.ones(3))
+    chain.step(0, np.ones(2))
+    with pytest.raises(ArtefactError, match="shape"):
+        chain.step(1, np.ones(3))
+    with pytest.raises(ArtefactError, match="out of order"):
+        chain.step(2, np.ones(2))
+    with pytest.raises(ArtefactError, match="restore"):
+        chain.set_state(1)
+    chain.step(1, np.ones(2))
+    chain.step(2, np.ones(2))
+    with pytest.raises(ArtefactError, match="out of order"):
+        chain.step(3, np.ones(2))
+    with pytest.raises(ArtefactError, match="factor"):
+        chain.reset(0.1, 2, 0, "c", width=3)
+    with pytest.raises(ArtefactError, match="dt"):
+        chain.reset(0.0, 2, 0, "c")
+
+
+# --------------------------------------------------------------------------------------------- validation
+
+
+@pytest.mark.parametrize(
+    "kind, params, words",
+    [
+        ("signal_loss", {"probability": 1.5, "rate": 1.0}, ["signal_loss", "probability", "[0, 1)", "1.5"]),
+        ("signal_loss", {"probability": 1.0, "rate": 1.0}, ["probability", "1.0"]),
+        ("signal_loss", {"probability": 0.1, "rate": 0.0}, ["rate", "> 0"]),
+        ("noise", {"variance": -1.0}, ["noise", "variance", "-1.0"]),
+        ("noise", {"variance": [1.0, -2.0]}, ["variance", "-2.0"]),
+        ("delay", {"duration": -0.1}, ["delay", "duration", "-0.1"]),
+        ("first_order", {"time_constant": -1.0}, ["first_order", "time_constant"]),
+        ("second_order", {"natural_frequency": 0.0, "damping_ratio": 0.5}, ["natural_frequency"]),
+        ("second_order", {"natural_frequency": 1.0, "damping_ratio": -0.1}, ["damping_ratio"]),
+        ("zoh", {"period": 0.0}, ["zoh", "period"]),
+        ("quantisation", {"resolution": 0.0}, ["quantisation", "resolution"]),
+        ("drift", {"rate": -1.0, "std": 1.0}, ["drift", "rate"]),
+        ("drift", {"rate": 1.0, "std": -1.0}, ["drift", "std"]),
+        ("saturation", {"lower": 1.0, "upper": 0.0}, ["saturation", "lower", "upper"]),
+        ("gain", {"factor": float("nan")}, ["gain", "factor", "finite", "nan"]),
+        ("bias", {"value": float("inf")}, ["bias", "value", "finite"]),
+        ("delay", {"duration": "0.1"}, ["delay", "duration", "number"]),
+        ("delay", {"duration": [0.1, 0.2]}, ["delay", "duration", "number"]),
+        ("delay", {}, ["delay", "missing", "duration"]),
+        ("delay", {"duration": 0.1, "durration": 0.1}, ["delay", "unknown parameter", "durration"]),
+        ("lag", {"duration": 0.1}, ["unknown artefact kind", "lag"]),
+    ],
+)
+def test_validation_errors_name_kind_parameter_and_value(kind, params, words):
+    """Invalid specifications raise a one-line ArtefactError (a ValueError) naming kind, parameter and value."""
+    with pytest.raises(ArtefactError) as info:
+        make_artefact(S(kind, params))
+    assert isinstance(info.value, ValueError)
+    message = str(info.value)
+    assert "\n" not in message and all(word in message for word in words), message
+
+
+def test_every_kind_builds_and_runs():
+    """Every kind of PARAMETERS is implemented, accepts its documented parameters and runs on a vector signal."""
+    valid = {"gain": {"factor": 2.0}, "bias": {"value": 1.0}, "noise": {"variance": 1.0}, "delay": {"duration": 0.1},
+             "signal_loss": {"probability": 0.1, "rate": 1.0}, "quantisation": {"resolution": 0.1},
+             "zoh": {"period": 0.1}, "saturation": {}, "first_order": {"time_constant": 0.1},
+             "second_order": {"natural_frequency": 1.0, "damping_ratio": 0.7}, "drift": {"rate": 1.0, "std": 1.0}}
+    assert set(valid) == set(PARAMETERS)
+    for kind, params in valid.items():
+        assert make_artefact(S(kind, params)).kind == kind
+        y = run([S(kind, params)], np.ones((10, 3)), 0.05)[0]
+        assert y.shape == (10, 3) and np.all(np.isfinite(y))
