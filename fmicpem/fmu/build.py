@@ -107,3 +107,9 @@ def _build(spec: ModelSpec, compiler: str, target: Path) -> None:
             for path in sources + [work / "vars.h"]:
                 z.write(path, f"sources/{path.name}")
         partial.replace(target)
+
+
+def build_all() -> dict[str, Path]:
+    """Build (or find up to date) every project FMU; returns {model: path}. Systems in ``models/`` refer to
+    them as ``fmus/build/<Model>.fmu`` relative to the repository, so commands call this before reading one."""
+    return {model: fmu_path(model) for model in MODELS}

@@ -1,0 +1,1 @@
+"""Bundled, runnable examples."""
