@@ -337,7 +337,7 @@ static int newmark(Instance *in, Cable *cb, double s, double h) {
     double *u = in->x, *v = u + nf, *a = v + nf, *ub = a + nf;
     double *known = cb->work + 4 * cb->ng, *sol = cb->work + 5 * cb->ng;
     double *tmp = cb->work + cb->ng, *v1 = cb->work; /* drag_increment uses work[2ng..4ng) */
-    double vb0[2], vb1[2], ab[2], ub1[2], f[2], diff = INFINITY, last, vmax;
+    double vb0[2], vb1[2], ab[2], ub1[2], f[2], diff = INFINITY, vmax;
     int it;
     ab[0] = in->der[VR_vx_bottom]; ab[1] = in->der[VR_vz_bottom];
     for (int i = 0; i < 2; i++) {
@@ -366,7 +366,6 @@ static int newmark(Instance *in, Cable *cb, double s, double h) {
         drag_increment(cb, vb1, v1, tmp);
         for (size_t j = 0; j < nf; j++) sol[j] = known[j] + tmp[j];
         band_solve(cb->Keff + 2 * W, nf, sol);
-        last = diff;
         diff = 0.0; vmax = 1e-3;
         for (size_t j = 0; j < nf; j++) {
             double vn = 2.0 / h * sol[j] - v[j];
@@ -374,8 +373,8 @@ static int newmark(Instance *in, Cable *cb, double s, double h) {
             vmax = fmax(vmax, fabs(vn));
             v1[j] = vn;
         }
-        /* converged, or stalled at round-off (no longer decreasing while already tiny) */
-        if (diff <= 1e-13 * vmax || (it > 2 && diff >= last && diff <= 1e-10 * vmax)) break;
+        /* 1e-10 relative: far below the time-discretisation error, above the round-off floor */
+        if (diff <= 1e-10 * vmax) break;
     }
     if (it == 50 || !isfinite(diff)) {
         fmu_log(in, fmi2Error, "logError", "drag iterations did not converge at t = %g (sub-step %g s): reduce "

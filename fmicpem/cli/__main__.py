@@ -1,0 +1,5 @@
+import sys
+
+from fmicpem.cli import main
+
+sys.exit(main())
