@@ -163,3 +163,21 @@ def test_step_from_a_wrong_time_is_refused():
         status = a.fmu.dll.fmi2DoStep(a.fmu.component, ctypes.c_double(1.0), ctypes.c_double(0.1), 1)
         assert status == 3  # fmi2Error
         assert "differs from the FMU time" in a.messages[-1][1]
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_variable_communication_step_sizes(model):
+    """Steps of 10 ms + 20 ms + 5 ms + 15 ms give the same state as six steps of 5 ms (same internal
+    sub-steps of 5 ms, inputs held), to round-off: the FMU handles variable communication step sizes."""
+    params = {"max_internal_step": 0.005}
+    with FMUInstance(fmu_path(model), "var", params) as var, FMUInstance(fmu_path(model), "uni", params) as uni:
+        for inst in (var, uni):
+            for name, slope in DRIVE[model].items():
+                inst.set(name, slope)
+        for h in (0.01, 0.02, 0.005, 0.015):
+            var.do_step(h)
+        for _ in range(10):
+            uni.do_step(0.005)
+        a, b = np.array(_outputs(var, model)), np.array(_outputs(uni, model))
+        assert var.time == pytest.approx(0.05) and np.any(b != 0)
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
