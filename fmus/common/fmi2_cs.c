@@ -44,6 +44,12 @@ static fmi2Status fail(Instance *inst, const char *fmt, const char *what) {
     return fmi2Error;
 }
 
+/* Every variable back to its start value, no input derivatives. */
+static void load_start_values(Instance *inst) {
+    for (int i = 0; i < NR; i++) { inst->r[i] = R_START[i]; inst->der[i] = 0.0; }
+    for (int i = 0; i < NI; i++) inst->iv[i] = I_START[i];
+}
+
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char *fmi2GetVersion(void) { return fmi2Version; }
 
@@ -75,8 +81,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     inst->name = (char *)malloc(strlen(name ? name : "") + 1);
     strcpy(inst->name, name ? name : "");
     inst->logging = loggingOn ? 1 : 0;
-    for (int i = 0; i < NR; i++) inst->r[i] = R_START[i];
-    for (int i = 0; i < NI; i++) inst->iv[i] = I_START[i];
+    load_start_values(inst);
     return inst;
 }
 
@@ -132,8 +137,7 @@ fmi2Status fmi2Reset(fmi2Component c) {
     inst->nx = 0;
     inst->time = 0.0;
     inst->phase = 0;
-    for (int i = 0; i < NR; i++) { inst->r[i] = R_START[i]; inst->der[i] = 0.0; }
-    for (int i = 0; i < NI; i++) inst->iv[i] = I_START[i];
+    load_start_values(inst);
     return fmi2OK;
 }
 
