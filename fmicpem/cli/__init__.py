@@ -11,7 +11,7 @@ import argparse
 import importlib
 import sys
 
-COMMANDS = ["example", "modes"]
+COMMANDS = ["example", "modes", "info", "simulate", "evaluate"]
 
 
 class CLIError(Exception):

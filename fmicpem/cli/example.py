@@ -10,8 +10,9 @@ from pathlib import Path
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("example", help="run the bundled coupled-oscillator example (thesis Sec. 3.3)",
                        description="Builds the Oscillator FMU if needed, co-simulates Sigma_1 and Sigma_2 under "
-                                   "a unit step force, with and without sensor/actuator artefacts, compares "
-                                   "both with the monolithic 2-DOF solution and writes a figure.")
+                                   "a unit step force (models/oscillator/study.toml), with and without the "
+                                   "sensor/actuator artefacts theta, prints the fidelity phi and writes the "
+                                   "signals and a figure.")
     p.add_argument("--out", type=Path, default=Path("out/example"), help="output folder (default out/example)")
     p.add_argument("--stop-time", type=float, default=100.0, help="duration T [s] (default 100)")
     p.add_argument("--theta", default="0.990,0.01853,0.993,0.01717",

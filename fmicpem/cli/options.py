@@ -2,6 +2,14 @@
 
 from __future__ import annotations
 
+import argparse
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING, TextIO
+
+if TYPE_CHECKING:
+    from fmicpem.system import System
+
 
 def parse_value(text: str) -> float | int | bool | str:
     """``"3"`` -> 3, ``"2.5e6"`` -> 2.5e6, ``"true"`` -> True, anything else stays a string."""
@@ -25,3 +33,47 @@ def parse_assignments(items: list[str]) -> dict[str, float | int | bool | str]:
             raise ValueError(f"'{item}' is not of the form NAME=VALUE")
         out[key.strip()] = parse_value(value)
     return out
+
+
+def add_quiet(parser: argparse.ArgumentParser) -> None:
+    """``--quiet``: no progress display (for scripts)."""
+    parser.add_argument("--quiet", action="store_true", help="no progress display on stderr")
+
+
+class ProgressLine:
+    """``label:  42%`` on stderr, rewritten in place as a run advances; nothing when ``quiet``.
+
+    Call it with ``(label, fraction)``; :meth:`close` ends the line (a run may stop before 100 %).
+    """
+
+    def __init__(self, quiet: bool, stream: TextIO | None = None):
+        self.quiet, self.stream = quiet, stream or sys.stderr
+        self._shown: tuple[str, int] | None = None
+
+    def __call__(self, label: str, fraction: float) -> None:
+        percent = int(100 * fraction)
+        if self.quiet or self._shown == (label, percent):
+            return
+        if self._shown is not None and self._shown[0] != label:
+            self.stream.write("\n")
+        self.stream.write(f"\r{label}: {percent:3d}%")
+        self.stream.flush()
+        self._shown = (label, percent)
+
+    def close(self) -> None:
+        """End the current line, if any."""
+        if self._shown is not None:
+            self.stream.write("\n")
+            self.stream.flush()
+            self._shown = None
+
+
+def read_system(path: Path) -> System:
+    """Build the project FMUs (systems in ``models/`` refer to them), then read an ``.ssd``/``.ssp`` file."""
+    from fmicpem.fmu import build_all
+    from fmicpem.system import read_ssd
+
+    if path.suffix.lower() not in (".ssd", ".ssp"):
+        raise ValueError(f"{path}: expected a system file (.ssd or .ssp)")
+    build_all()
+    return read_ssd(path)

@@ -1,8 +1,9 @@
 """Coupled linear oscillators of thesis Sec. 3.3: Sigma_1 numerical, Sigma_2 physical, a unit step force on m_2.
 
-The force measured at the left end of Sigma_2 reaches Sigma_1 through a sensor (gain alpha_s, delay tau_s); the
-velocity of Sigma_1 drives the left end of Sigma_2 through an actuator (gain alpha_a, delay tau_a). The quantity
-of interest is the velocity V_2 of m_2, and phi = -1/2 log10 gamma^2 (thesis Eq. 3.17).
+The system and the study are the repository's ``models/oscillator/`` files (system.ssd from make_system.py,
+study.toml): the force measured at the left end of Sigma_2 reaches Sigma_1 through a sensor (gain alpha_s,
+delay tau_s); the velocity of Sigma_1 drives the left end of Sigma_2 through an actuator (gain alpha_a, delay
+tau_a). The quantity of interest is the velocity V_2 of m_2, and phi = -1/2 log10 gamma^2 (thesis Eq. 3.17).
 """
 
 from __future__ import annotations
@@ -11,52 +12,42 @@ from pathlib import Path
 
 import numpy as np
 
-from fmicpem.artefacts import ArtefactSpec
-from fmicpem.fidelity import fidelity, gamma_squared
-from fmicpem.fmu import fmu_path
-from fmicpem.master import CoSimulation, MasterSettings
-from fmicpem.system.model import Component, System
+from fmicpem.fmu import build_all
+from fmicpem.study import Study, load_study
+from fmicpem.study.summary import run_summary
 
-SENSOR = "Sigma2.f_left->Sigma1.F"
-ACTUATOR = "Sigma1.v->Sigma2.v_left"
+STUDY = Path(__file__).resolve().parents[2] / "models" / "oscillator" / "study.toml"
 
 
-def oscillator_system(theta: list[float] | None = None, damping: float = 0.02) -> System:
-    """The substructured system; ``theta = (alpha_s, tau_s [s], alpha_a, tau_a [s])`` adds the artefacts."""
-    path = str(fmu_path("Oscillator"))
-    system = System("coupled_oscillators", [Component("Sigma1", path, {"c": damping}),
-                                            Component("Sigma2", path, {"c": damping})], abs_tol=2.22e-15, rel_tol=0.0)
-    system.connect("Sigma2.f_left", "Sigma1.F")
-    system.connect("Sigma1.v", "Sigma2.v_left")
-    if theta is not None:
-        alpha_s, tau_s, alpha_a, tau_a = theta
-        system.add_chain("sensor", [SENSOR], [ArtefactSpec("gain", {"factor": alpha_s}),
-                                               ArtefactSpec("delay", {"duration": tau_s})])
-        system.add_chain("actuator", [ACTUATOR], [ArtefactSpec("gain", {"factor": alpha_a}),
-                                                   ArtefactSpec("delay", {"duration": tau_a})])
-    return system
+def oscillator_study(stop_time: float | None = None) -> Study:
+    """The thesis Sec. 3.3 study (FMUs built first), optionally with another duration T [s]."""
+    build_all()
+    study = load_study(STUDY)
+    return study if stop_time is None else study.with_settings(t_end=stop_time)
 
 
 def run_example(out: Path, stop_time: float, theta: list[float]) -> dict:
     """Co-simulate with and without artefacts, write signals and a figure to ``out``, return a summary."""
     out.mkdir(parents=True, exist_ok=True)
-    settings = MasterSettings(dt=1e-3, t_end=stop_time, record=["Sigma2.v"], order=["Sigma2", "Sigma1"])
-    step = {"Sigma2.F": np.ones_like}
-    emulated = CoSimulation(oscillator_system(), settings, step).run()
-    artefact = CoSimulation(oscillator_system(theta), settings, step).run()
-    t = emulated.time
-    g2 = gamma_squared(artefact["Sigma2.v"], emulated["Sigma2.v"], t)
+    study = oscillator_study(stop_time)
+    emulated = study.emulated_result()
+    artefact = study.run(theta)
+    values = study.assess(artefact)
+    phi = values["phi"]
+    qoi = study.indicators["phi"].qois[0]
+    signal = qoi.signal
     emulated.save(out / "emulated.csv")
     artefact.save(out / "artefacts.csv")
-    figure = _plot(t, emulated["Sigma2.v"], artefact["Sigma2.v"], theta, fidelity(g2), out / "oscillators.png")
+    figure = _plot(emulated.time, emulated[signal], artefact[signal], theta, phi.value, out / "oscillators.png")
+    runs = [run_summary(emulated), run_summary(artefact)]
     return {
-        "theta": dict(zip(["alpha_s", "tau_s", "alpha_a", "tau_a"], theta)),
-        "phi": round(fidelity(g2), 4),
-        "gamma_squared": g2,
-        "status": [emulated.status, artefact.status],
-        "mean_iterations_per_step": [round(float(emulated["iterations"][1:].mean()), 3),
-                                     round(float(artefact["iterations"][1:].mean()), 3)],
-        "wall_time_s": [round(emulated.wall_time, 2), round(artefact.wall_time, 2)],
+        "theta": dict(zip(study.names, theta)),
+        "phi": round(phi.value, 4),
+        "gamma_squared": phi.gammas_squared[qoi.name],
+        "indicators": {name: v.as_dict() for name, v in values.items()},
+        "status": [r["status"] for r in runs],
+        "mean_iterations_per_step": [r["iterations"]["mean"] for r in runs],
+        "wall_time_s": [r["wall_time_s"] for r in runs],
         "files": [str(out / "emulated.csv"), str(out / "artefacts.csv"), str(figure)],
     }
 

@@ -4,17 +4,24 @@ On the synchronisation grid t_n = n dt every FMU is stepped from t_n to t_n+1 wi
 linearly from u(t_n) to the current iterate u^(k)(t_n+1) (fmi2SetRealInputDerivatives, Algorithm 1 line 11);
 the outputs y(t_n+1) pass through the connections' artefact chains to give u^(k+1)(t_n+1) (line 14, identity
 for the emulated system, line 15); FMUs and chains are rolled back and the step is repeated until every
-received signal changes by at most abs_tol + rel_tol |u| between two iterations (line 8), or max_iterations.
-Gauss-Seidel feeds each FMU the values produced earlier in the same iteration (component order = ``order``);
-Jacobi uses the previous iteration's values for all FMUs.
+received signal changes by at most abs_tol + rel_tol |u| between two passes (line 8), or max_iterations
+passes. The first pass ramps to u(t_n) (line 6). Gauss-Seidel feeds each FMU the values produced earlier in
+the same pass (component order = ``order``, as Algorithm 2); Jacobi uses the previous pass's values for all
+FMUs. Before the first step the algebraic loop at t = 0 (lines 1-3) is iterated the same way without
+stepping. Excited inputs follow their time function, ramped between grid values like coupled inputs.
 
 An FMU that cannot roll back makes the coupling non-iterative (one pass per step); an FMU that cannot
-interpolate inputs holds each input at its latest iterate over the step. Both are reported once, as a
-warning and in :attr:`CoSimulationResult.notes`.
+interpolate inputs (or ``hold_inputs``) holds each input at its latest iterate over the step, and excited
+inputs at their value at t_n+1. Both are reported once, as a warning and in :attr:`CoSimulationResult.notes`.
+
+Artefact chains are rolled back with the FMUs at every pass; their random realisations are drawn once per
+run from (seed, chain name, block) and indexed by step, so iterating never re-draws them and a run is
+reproducible bitwise for the same inputs.
 """
 
 from __future__ import annotations
 
+import math
 import time
 import warnings
 from collections.abc import Callable
@@ -22,10 +29,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fmicpem.artefacts import ArtefactChain
 from fmicpem.fmu.instance import FMUError, FMUInstance
+from fmicpem.master.observer import Recorder
 from fmicpem.master.result import CoSimulationResult
 from fmicpem.master.slave import Slave
-from fmicpem.system.model import System, SystemDescriptionError, parse_port
+from fmicpem.master.wiring import Wiring, wire
+from fmicpem.system.model import System
 
 Excitation = Callable[[np.ndarray], np.ndarray]
 
@@ -34,10 +44,12 @@ Excitation = Callable[[np.ndarray], np.ndarray]
 class MasterSettings:
     """Numerical settings of Algorithm 1.
 
-    dt: synchronisation step [s]; t_end: duration T [s] (a multiple of dt); max_iterations: per step;
+    dt: synchronisation step [s]; t_end: duration T [s] (a multiple of dt); max_iterations: passes per step;
     method: "gauss-seidel" or "jacobi"; order: component order for Gauss-Seidel (default: system order);
-    seed: seed of every random artefact realisation; blowup: a signal whose magnitude exceeds this marks
-    the run unstable; record: extra "component.variable" outputs to record (quantities of interest).
+    seed: seed of every random artefact realisation; blowup: a coupled or recorded signal whose magnitude
+    exceeds this (in its unit) marks the run unstable; record: extra "component.variable" outputs to record
+    (quantities of interest); hold_inputs: hold every input over a step even where the FMU could ramp it
+    (to compare with FMUs that cannot interpolate).
     """
 
     dt: float
@@ -48,9 +60,10 @@ class MasterSettings:
     seed: int = 0
     blowup: float = 1e15
     record: list[str] = field(default_factory=list)
+    hold_inputs: bool = False
 
     def n_steps(self) -> int:
-        """Number of synchronisation steps; ValueError if t_end is not a positive multiple of dt."""
+        """Number of synchronisation steps; ValueError if a setting is out of range."""
         if not (self.dt > 0 and np.isfinite(self.dt)):
             raise ValueError(f"settings: dt must be a positive number, got {self.dt}")
         n = round(self.t_end / self.dt)
@@ -60,22 +73,16 @@ class MasterSettings:
             raise ValueError(f"settings: method must be 'gauss-seidel' or 'jacobi', got {self.method!r}")
         if self.max_iterations < 1:
             raise ValueError(f"settings: max_iterations must be >= 1, got {self.max_iterations}")
+        if not self.blowup > 0:
+            raise ValueError(f"settings: blowup must be > 0, got {self.blowup}")
         return n
 
 
-@dataclass
-class _Group:
-    """Connections fed by one source slave through one chain (None: identity)."""
-
-    chain: object | None
-    connections: np.ndarray  # indices into the connection arrays
-    source_positions: np.ndarray  # positions of their start variables in the source slave's outputs
-
-
 class CoSimulation:
-    """Co-simulation of ``system`` with ``settings``; ``excitation`` maps "component.input" to f(t).
-
-    ``parameters`` overrides component parameters: {component: {variable: value}}.
+    """Co-simulation of ``system`` with ``settings``; ``excitation`` maps "component.input" to f(t) (vectorised,
+    t in s, one value per grid instant). ``parameters`` overrides component parameters: {component: {variable:
+    value}}. Everything that can be checked without running (system, FMU archives, ports, types, start values,
+    excitation values) is checked here: SystemDescriptionError, FMUError or ValueError with a one-line message.
     """
 
     def __init__(self, system: System, settings: MasterSettings, excitation: dict[str, Excitation] | None = None,
@@ -84,242 +91,268 @@ class CoSimulation:
         self.excitation = dict(excitation or {})
         self.parameters = parameters or {}
         self.n_steps = settings.n_steps()
-        unknown = set(self.parameters) - {c.name for c in system.components}
-        if unknown:
-            raise SystemDescriptionError(f"parameters given for unknown component(s): {', '.join(sorted(unknown))}")
+        self.wiring: Wiring = wire(system, settings.order, list(self.excitation), settings.record, self.parameters)
+        t = np.arange(self.n_steps + 1) * settings.dt
+        self.excitation_values: dict[str, np.ndarray] = {}
+        for key, func in self.excitation.items():
+            values = np.asarray(func(t), dtype=float)
+            if values.shape != t.shape or not np.all(np.isfinite(values)):
+                raise ValueError(f"excitation {key}: must return one finite value per time instant")
+            self.excitation_values[key] = values
+        self.notes = self._notes()
+        for note in self.notes:
+            warnings.warn(note, stacklevel=2)
+
+    def _notes(self) -> list[str]:
+        w, notes = self.wiring, []
+        fixed = [n for n in w.order if not w.capabilities[n][0]]
+        if fixed:
+            notes.append(f"non-iterative coupling: {', '.join(fixed)} cannot get/set its FMU state, so each step "
+                         "is computed in one pass (max_iterations applies only to the initial loop at t = 0)")
+        if self.settings.hold_inputs:
+            notes.append("inputs are held at their latest value over each step (settings.hold_inputs)")
+        else:
+            held = [n for n in w.order if w.inputs[n] and not w.capabilities[n][1]]
+            if held:
+                notes.append(f"{', '.join(held)} cannot interpolate inputs: they are held at their latest value "
+                             "over each step instead of ramped")
+        return notes
 
     def run(self, progress: Callable[[float], None] | None = None) -> CoSimulationResult:
-        """Run Algorithm 1 over [0, t_end]; never raises for FMU failures or instability (see result.status)."""
+        """Run Algorithm 1 over [0, t_end]; ``progress(fraction)`` is called every 1 %.
+
+        Never raises for FMU failures or instability: see ``status`` and ``message`` of the result.
+        """
         started = time.perf_counter()
-        loop = _Loop(self)
+        recorder = Recorder(self.system, self.wiring, self.excitation_values)
+        status, message, loop = "failed", "", None
         try:
-            loop.execute(progress)
+            loop = _Loop(self, recorder)
+            status, message = loop.execute(progress)
         except FMUError as exc:
-            loop.status, loop.message = "failed", str(exc)
+            message = str(exc)
         finally:
-            loop.close()
-        return loop.result(time.perf_counter() - started)
+            if loop is not None:
+                loop.close()
+        notes = list(self.notes)
+        if recorder.non_converged and status == "ok":
+            notes.append(f"{len(recorder.non_converged)} step(s) reached max_iterations without converging")
+        return recorder.result(self.settings.dt, status, message, notes, time.perf_counter() - started)
+
+
+class _Stop(Exception):
+    """Ends a run early with a status ("unstable" or "failed") and a one-line message."""
+
+    def __init__(self, status: str, message: str):
+        super().__init__(message)
+        self.status, self.message = status, message
+
+
+class _Node:
+    """One slave and where its inputs come from and its outputs go (indices into the connection lists)."""
+
+    __slots__ = ("slave", "inputs", "direct", "groups", "n_coupled", "exc", "exc_slopes", "ramped", "has_inputs")
+
+    def __init__(self, slave: Slave, inputs: list[tuple[int, int]], direct: list[tuple[int, int]],
+                 groups: list[tuple[ArtefactChain, list[int], list[int], np.ndarray]], exc: np.ndarray | None,
+                 dt: float):
+        self.slave, self.inputs, self.direct, self.groups = slave, inputs, direct, groups
+        self.n_coupled, self.has_inputs, self.ramped = len(inputs), bool(slave.input_names), False
+        # excited inputs: values on the grid and slopes over each step [unit/s], as Python lists per step
+        self.exc = None if exc is None else exc.tolist()
+        self.exc_slopes = None if exc is None else (np.diff(exc, axis=0) / dt).tolist()
 
 
 class _Loop:
-    """The state of one run: slaves, connection arrays, chains and the recording buffers."""
+    """The state of one run: slaves, connection values and the artefact chains."""
 
-    def __init__(self, cosim: CoSimulation):
-        s, system = cosim.settings, cosim.system
-        self.dt, self.n_steps, self.settings = s.dt, cosim.n_steps, s
-        self.status, self.message, self.notes = "ok", "", []
-        names = [c.name for c in system.components]
-        order = s.order or names
-        if sorted(order) != sorted(names):
-            raise SystemDescriptionError(f"settings: order {order} must list every component once: {names}")
-        conns = system.connections
-        self.n_conn = len(conns)
-        inputs = {n: [c.end[1] for c in conns if c.end[0] == n] for n in names}
-        exc_ports = [parse_port(p) for p in cosim.excitation]
-        for comp, var in exc_ports:
-            if comp not in names:
-                raise SystemDescriptionError(f"excitation: unknown component '{comp}' in '{comp}.{var}'")
-            inputs[comp].append(var)
-        recorded = [parse_port(p) for p in s.record]
-        outputs = {n: list(dict.fromkeys([c.start[1] for c in conns if c.start[0] == n] +
-                                         [v for comp, v in recorded if comp == n])) for n in names}
+    def __init__(self, cosim: CoSimulation, recorder: Recorder):
+        s, w, system = cosim.settings, cosim.wiring, cosim.system
+        self.dt, self.n_steps, self.settings, self.recorder = s.dt, cosim.n_steps, s, recorder
+        self.system, self.sources = system, w.sources
         self.slaves: dict[str, Slave] = {}
+        self._instances: list[FMUInstance] = []
         try:
-            for comp in system.components:
-                params = {**comp.parameters, **cosim.parameters.get(comp.name, {})}
-                instance = FMUInstance(system.fmu_path(comp.name), comp.name, params)
-                self.slaves[comp.name] = Slave(instance, inputs[comp.name], outputs[comp.name])
-        except Exception:
+            self._setup(cosim, recorder)
+        except BaseException:
             self.close()
             raise
-        self.order = [self.slaves[n] for n in order]
-        self.iterative = all(sl.can_rollback for sl in self.order)
-        if not self.iterative:
-            self._note("non-iterative coupling: " + ", ".join(sl.name for sl in self.order if not sl.can_rollback)
-                       + " cannot get/set its FMU state, so steps are not iterated")
-        for sl in self.order:
-            if not sl.can_interpolate and sl.inputs.names:
-                self._note(f"{sl.name} cannot interpolate inputs: they are held at their latest value over a step")
-        # where each connection's received value goes: (slave, input position)
-        self.targets = {n: (np.array([i for i, c in enumerate(conns) if c.end[0] == n], dtype=int)) for n in names}
-        t = np.arange(self.n_steps + 1) * self.dt
-        self.exc = {}
-        for (comp, var), func in zip(exc_ports, cosim.excitation.values()):
-            values = np.asarray(func(t), dtype=float)
-            if values.shape != t.shape or not np.all(np.isfinite(values)):
-                raise ValueError(f"excitation {comp}.{var}: must return one finite value per time instant")
-            self.exc.setdefault(comp, []).append(values)
-        self.exc = {k: np.array(v).T for k, v in self.exc.items()}  # (n_steps + 1, n_exc of that slave)
-        self.groups = self._groups(system, outputs)
-        self.abs_tol = np.array([system.tolerances(c.name)[0] for c in conns])
-        self.rel_tol = np.array([system.tolerances(c.name)[1] for c in conns])
-        self.u_now, self.u_next = np.zeros(self.n_conn), np.zeros(self.n_conn)
-        self.columns, self.sources = self._recording(system, recorded, outputs)
-        self.data = np.full((self.n_steps + 1, len(self.columns)), np.nan)
-        self.iterations = np.zeros(self.n_steps + 1, dtype=np.int32)
-        self.residual = np.zeros(self.n_steps + 1)
-        self.last_step = -1
 
-    def _note(self, text: str) -> None:
-        warnings.warn(text, stacklevel=4)
-        self.notes.append(text)
+    def _setup(self, cosim: CoSimulation, recorder: Recorder) -> None:
+        s, w, system = cosim.settings, cosim.wiring, cosim.system
+        for comp in system.components:
+            self._instances.append(FMUInstance(w.paths[comp.name], comp.name, w.parameters[comp.name]))
+            self.slaves[comp.name] = Slave(self._instances[-1], w.inputs[comp.name], w.outputs[comp.name],
+                                           s.hold_inputs)
+        self.iterative = all(sl.rollback for sl in self.slaves.values())
+        self.order = [self.slaves[n] for n in w.order]
+        self.chains, groups = self._chains(system, w, s.seed)
+        n_conn = len(system.connections)
+        self.nodes = []
+        for name, sl in zip(w.order, self.order):
+            inputs = sorted((pos, i) for i, (comp, pos) in enumerate(w.targets) if comp == name)
+            chained = {i for _, _, conns, _ in groups.get(name, []) for i in conns}
+            direct = [(pos, i) for i, (comp, pos) in enumerate(w.sources) if comp == name and i not in chained]
+            exc = (np.column_stack([cosim.excitation_values[k] for k in w.excited[name]])
+                   if w.excited[name] else None)
+            self.nodes.append(_Node(sl, inputs, direct, groups.get(name, []), exc, self.dt))
+        tolerances = [system.tolerances(c.name) for c in system.connections]
+        self.abs_tol, self.rel_tol = [a for a, _ in tolerances], [r for _, r in tolerances]
+        self.u_now, self.u_next, self.previous = [0.0] * n_conn, [0.0] * n_conn, [0.0] * n_conn
+        recorder.bind({n: sl.outputs for n, sl in self.slaves.items()}, self.u_now)
 
-    def _groups(self, system: System, outputs: dict[str, list[str]]) -> dict[str, list[_Group]]:
-        from fmicpem.artefacts import ArtefactChain
-
+    def _chains(self, system: System, w: Wiring, seed: int) -> tuple[list[ArtefactChain], dict[str, list]]:
+        """The chains of the run, reset, and per source component: (chain, output positions, connections, input
+        buffer); a chain never keeps or modifies its input array, so one buffer per chain is reused."""
         index = {c.name: i for i, c in enumerate(system.connections)}
-        groups: dict[str, list[_Group]] = {n: [] for n in self.slaves}
-        chained = set()
+        chains, groups = [], {}
         for spec in system.chains:
-            idx = np.array([index[name] for name in spec.connections], dtype=int)
-            sources = {system.connections[i].start[0] for i in idx}
-            if len(sources) != 1:
-                raise SystemDescriptionError(f"chain '{spec.name}': its connections come from several components "
-                                             f"({', '.join(sorted(sources))}); a chain must have one source")
-            src = sources.pop()
+            conns = [index[name] for name in spec.connections]
+            source = w.sources[conns[0]][0]
             chain = ArtefactChain.from_specs(spec.artefacts)
-            chain.reset(self.dt, self.n_steps, self.settings.seed, spec.name)
-            pos = np.array([outputs[src].index(system.connections[i].start[1]) for i in idx], dtype=int)
-            groups[src].append(_Group(chain, idx, pos))
-            chained.update(idx.tolist())
-        for i, c in enumerate(system.connections):
-            if i not in chained:
-                pos = np.array([outputs[c.start[0]].index(c.start[1])], dtype=int)
-                groups[c.start[0]].append(_Group(None, np.array([i]), pos))
-        return groups
+            chain.reset(self.dt, self.n_steps, seed, spec.name, width=len(conns))
+            chains.append(chain)
+            groups.setdefault(source, []).append((chain, [w.sources[i][1] for i in conns], conns, np.empty(len(conns))))
+        return chains, groups
 
-    def _recording(self, system: System, recorded, outputs):  # noqa: ANN001
-        """Columns (unique port names) and, for each, where its value is found at a committed step."""
-        columns, sources = [], []
-        for i, c in enumerate(system.connections):
-            for port, src in ((c.start, ("out", c.start[0], outputs[c.start[0]].index(c.start[1]))),
-                              (c.end, ("conn", i))):
-                name = f"{port[0]}.{port[1]}"
-                if name not in columns:
-                    columns.append(name)
-                    sources.append(src)
-        for comp, values in self.exc.items():
-            for j, var in enumerate(self.slaves[comp].inputs.names[len(self.targets[comp]):]):
-                columns.append(f"{comp}.{var}")
-                sources.append(("exc", comp, j))
-        for comp, var in recorded:
-            name = f"{comp}.{var}"
-            if name not in columns:
-                columns.append(name)
-                sources.append(("out", comp, outputs[comp].index(var)))
-        return columns, sources
+    # -- failures ---------------------------------------------------------------------------------------------
+    def _bad_signal(self, i: int, value: float, t: float) -> _Stop:
+        """The stop for a received value outside [-blowup, blowup] on connection ``i`` at time ``t`` [s]."""
+        c = self.system.connections[i]
+        if math.isfinite(value):
+            return _Stop("unstable", f"unstable coupling: {c.name} = {value:.6g} exceeds blowup = "
+                                     f"{self.settings.blowup:g} at t = {t:.6g} s")
+        comp, pos = self.sources[i]
+        sent = self.slaves[comp].outputs[pos]
+        if math.isfinite(sent):
+            return _Stop("failed", f"artefact chain '{c.chain}' made {value} of {c.start[0]}.{c.start[1]} = "
+                                   f"{sent:.6g} on {c.name} at t = {t:.6g} s")
+        return self._bad_output(comp, c.start[1], sent, t)
 
-    # -- the algorithm -------------------------------------------------------------------------------------
-    def _chain_states(self) -> list:
-        return [g.chain.get_state() if g.chain is not None else None for gs in self.groups.values() for g in gs]
+    def _bad_output(self, comp: str, var: str, value: float, t: float) -> _Stop:
+        if math.isfinite(value):
+            return _Stop("unstable", f"unstable coupling: {comp}.{var} = {value:.6g} exceeds blowup = "
+                                     f"{self.settings.blowup:g} at t = {t:.6g} s")
+        path = self.slaves[comp].instance.path.name
+        return _Stop("failed", f"{path}: component {comp}: output '{var}' is {value} at t = {t:.6g} s")
 
-    def _restore_chains(self, states: list) -> None:
-        for g, s in zip((g for gs in self.groups.values() for g in gs), states):
-            if g.chain is not None:
-                g.chain.set_state(s)
+    # -- the algorithm ----------------------------------------------------------------------------------------
+    def _begin(self, n: int, stepping: bool) -> None:
+        """Inputs that do not change over the passes of a step: ramp starts u(t_n) and excitation."""
+        u_now = self.u_now
+        for node in self.nodes:
+            sl = node.slave
+            node.ramped = ramped = stepping and sl.interpolate
+            values, slopes, m = sl.values, sl.slopes, node.n_coupled
+            if ramped:
+                for j, c in node.inputs:
+                    values[j] = u_now[c]
+            elif not stepping:
+                for j in range(len(slopes)):
+                    slopes[j] = 0.0
+            if node.exc is not None:
+                row = node.exc[n] if ramped or not stepping else node.exc[n + 1]
+                for j, v in enumerate(row, m):
+                    values[j] = v
+                if ramped:
+                    for j, v in enumerate(node.exc_slopes[n], m):
+                        slopes[j] = v
 
-    def _propagate(self, slave: Slave, k: int, target: np.ndarray) -> None:
-        """Outputs of ``slave`` at grid index k through its groups' chains into ``target``."""
-        y = slave.outputs.values
-        for g in self.groups[slave.name]:
-            x = y[g.source_positions]
-            target[g.connections] = x if g.chain is None else g.chain.step(k, x)
+    def _pass(self, t: float, k_out: int, ramp: list[float], stepping: bool) -> None:
+        """One pass over the slaves in order: set inputs, step, read, propagate into ``u_next``."""
+        dt, u_now, u_next, bound = self.dt, self.u_now, self.u_next, self.settings.blowup
+        for node in self.nodes:
+            sl = node.slave
+            if node.ramped:
+                slopes = sl.slopes
+                for j, c in node.inputs:
+                    slopes[j] = (ramp[c] - u_now[c]) / dt
+            else:
+                values = sl.values
+                for j, c in node.inputs:
+                    values[j] = ramp[c]
+            if node.has_inputs:
+                sl.set_inputs(t)
+            if stepping:
+                sl.step(t, dt)
+            sl.read()
+            out = sl.outputs
+            for p, c in node.direct:
+                v = out[p]
+                if not abs(v) <= bound:
+                    raise self._bad_signal(c, v, t + dt * stepping)
+                u_next[c] = v
+            for chain, positions, conns, x in node.groups:
+                for i, p in enumerate(positions):
+                    x[i] = out[p]
+                for c, v in zip(conns, chain.step(k_out, x).tolist()):
+                    if not abs(v) <= bound:
+                        raise self._bad_signal(c, v, t + dt * stepping)
+                    u_next[c] = v
 
-    def _set_inputs(self, slave: Slave, n: int, ramp_end: np.ndarray, stepping: bool) -> None:
-        idx = self.targets[slave.name]
-        m = len(idx)
-        start = self.u_now[idx]
-        end = ramp_end[idx]
-        if slave.can_interpolate or not stepping:
-            slave.inputs.values[:m] = start if stepping else end
-            slave.slopes[:m] = (end - start) / self.dt if stepping else 0.0
-        else:
-            slave.inputs.values[:m] = end
-        exc = self.exc.get(slave.name)
-        if exc is not None:
-            slave.inputs.values[m:] = exc[n] if (stepping and slave.can_interpolate) else exc[min(n + stepping, self.n_steps)]
-            slave.slopes[m:] = (exc[n + 1] - exc[n]) / self.dt if stepping else 0.0
-        slave.set_inputs()
+    def _iterate(self, n: int, stepping: bool) -> tuple[int, float, bool]:
+        """Step n -> n+1 (or, not stepping, the initial algebraic loop at n = 0).
 
-    def _iterate(self, n: int, stepping: bool) -> bool:
-        """Iterate step n -> n+1 (or the initial algebraic loop at n = 0 when not stepping); True if converged."""
+        Returns (passes, residual, converged); a non-iterative step counts as converged.
+        """
         s, t = self.settings, n * self.dt
         k_out = n + 1 if stepping else 0
         iterative = self.iterative or not stepping
-        if stepping and self.iterative:
+        passes = s.max_iterations if iterative else 1
+        rollback = stepping and passes > 1
+        u_now, u_next, previous = self.u_now, self.u_next, self.previous
+        self._begin(n, stepping)
+        if rollback:
             for sl in self.order:
                 sl.save()
-        chains = self._chain_states()
-        self.u_next[:] = self.u_now
-        previous = self.u_now.copy()
-        converged, worst = False, np.inf
-        for k in range(s.max_iterations if iterative else 1):
-            if k > 0:
-                self._restore_chains(chains)
-                if stepping:
+        chain_states = [chain.get_state() for chain in self.chains]
+        u_next[:] = u_now
+        previous[:] = u_now
+        jacobi = s.method == "jacobi"
+        worst, converged = 0.0, False
+        for k in range(passes):
+            if k:
+                for chain, state in zip(self.chains, chain_states):
+                    chain.set_state(state)
+                if rollback:
                     for sl in self.order:
                         sl.restore()
-            ramp = self.u_next.copy() if s.method == "jacobi" else self.u_next
-            for sl in self.order:
-                self._set_inputs(sl, n, ramp, stepping)
-                if stepping:
-                    sl.step(t, self.dt)
-                sl.read()
-                self._propagate(sl, k_out, self.u_next)
-            delta = np.abs(self.u_next - previous)
-            worst = float(delta.max()) if self.n_conn else 0.0
-            if not np.all(np.isfinite(self.u_next)) or np.any(np.abs(self.u_next) > s.blowup):
-                self.status = "unstable"
-                self.message = f"coupled signals blew up at t = {t + self.dt * stepping:.6g} s"
+            self._pass(t, k_out, list(u_next) if jacobi else u_next, stepping)
+            worst, converged = 0.0, True
+            for v, p, a, r in zip(u_next, previous, self.abs_tol, self.rel_tol):
+                d = abs(v - p)
+                if d > worst:
+                    worst = d
+                if d > a + r * abs(v):
+                    converged = False
+            if converged:
                 break
-            self.iterations[k_out] = k + 1
-            if np.all(delta <= self.abs_tol + self.rel_tol * np.abs(self.u_next)):
-                converged = True
-                break
-            previous[:] = self.u_next
-        self.residual[k_out] = worst
-        self.u_now[:] = self.u_next
-        return converged or not iterative
+            previous[:] = u_next
+        u_now[:] = u_next
+        return k + 1, worst, converged or not iterative
 
-    def _record(self, n: int) -> None:
-        row = self.data[n]
-        for j, src in enumerate(self.sources):
-            if src[0] == "out":
-                row[j] = self.slaves[src[1]].outputs.values[src[2]]
-            elif src[0] == "conn":
-                row[j] = self.u_now[src[1]]
-            else:
-                row[j] = self.exc[src[1]][n, src[2]]
-        if not np.all(np.isfinite(row)) or np.any(np.abs(row) > self.settings.blowup):
-            self.status = "unstable"
-            self.message = f"recorded signals blew up at t = {n * self.dt:.6g} s"
-        self.last_step = n
+    def _record(self, n: int, passes: int, residual: float, converged: bool) -> None:
+        bad = self.recorder.record(passes, residual, converged, self.settings.blowup)
+        if bad is not None:
+            comp, _, var = bad[0].partition(".")
+            raise self._bad_output(comp, var, bad[1], n * self.dt)
 
-    def execute(self, progress: Callable[[float], None] | None) -> None:
-        self.non_converged = []
-        if not self._iterate(0, stepping=False):
-            self.non_converged.append(0)
-        self._record(0)
-        every = max(1, self.n_steps // 100)
-        for n in range(self.n_steps):
-            if self.status != "ok":
-                return
-            if not self._iterate(n, stepping=True):
-                self.non_converged.append(n + 1)
-            if self.status != "ok":
-                return
-            self._record(n + 1)
-            if progress is not None and (n + 1) % every == 0:
-                progress((n + 1) / self.n_steps)
+    def execute(self, progress: Callable[[float], None] | None) -> tuple[str, str]:
+        """Run all steps; return (status, message)."""
+        try:
+            self._record(0, *self._iterate(0, stepping=False))
+            every = max(1, self.n_steps // 100)
+            for n in range(self.n_steps):
+                self._record(n + 1, *self._iterate(n, stepping=True))
+                if progress is not None and (n + 1) % every == 0:
+                    progress((n + 1) / self.n_steps)
+        except _Stop as stop:
+            return stop.status, stop.message
+        return "ok", ""
 
     def close(self) -> None:
-        for sl in getattr(self, "slaves", {}).values():
+        """Free the FMU states and instances (also of a partly set-up run)."""
+        for sl in self.slaves.values():
             sl.close()
-
-    def result(self, wall_time: float) -> CoSimulationResult:
-        if getattr(self, "non_converged", None) and self.status == "ok":
-            self.notes.append(f"{len(self.non_converged)} step(s) reached max_iterations without converging")
-        return CoSimulationResult.from_arrays(
-            self.dt, self.columns, self.data[: self.last_step + 1], self.iterations[: self.last_step + 1],
-            self.residual[: self.last_step + 1], self.status, self.message, getattr(self, "non_converged", []),
-            self.notes, wall_time)
+        for instance in self._instances:
+            instance.close()

@@ -1,104 +1,130 @@
-"""Fast per-step access to one FMU instance for the master loop (libcosim's "slave").
+"""Fast per-step access to one FMU instance for the master loop (libcosim's "slave"), FMI 2.0 and FMI 3.0.
 
-The master calls these methods up to millions of times, so they use fmpy's raw ctypes entry points with
-preallocated numpy buffers instead of fmpy's converting wrappers. Any status worse than Warning raises
-:class:`fmicpem.fmu.instance.FMUError` carrying the FMU's last error message.
+The master calls these methods up to millions of times, so they call the FMI C functions directly: through
+prototype-less ctypes pointers (no per-call argument conversion or checks) with preallocated ctypes arrays and
+scalars, which halves the cost of a call compared with fmpy's typed entry points (about 0.5 us instead of 1 us
+here). Values are 64-bit floats (FMI 2.0 Real, FMI 3.0 Float64) in the FMU's units. Any status worse than Warning (Discard, Error,
+Fatal) raises :class:`fmicpem.fmu.instance.FMUError` naming file, component, function, time and the FMU's
+last error message.
 """
 
 from __future__ import annotations
 
 import ctypes
-
-import numpy as np
+from collections.abc import Sequence
 
 from fmicpem.fmu.instance import FMUError, FMUInstance
 
-_DBL = ctypes.POINTER(ctypes.c_double)
-_UINT = ctypes.POINTER(ctypes.c_uint)
-_INT = ctypes.POINTER(ctypes.c_int)
+_C = ctypes.c_void_p
 
 
-def _ptr(array: np.ndarray, kind):  # noqa: ANN001
-    return array.ctypes.data_as(kind)
-
-
-class _Port:
-    """Value references of a list of Real variables and a buffer holding their values."""
-
-    def __init__(self, instance: FMUInstance, names: list[str], causalities: tuple[str, ...]):
-        for name in names:
-            v = instance.variable(name)
-            if v.type != "Real":
-                raise FMUError(f"{instance.path.name}: component {instance.name}: {name} is {v.type}, "
-                               "only Real variables can be exchanged")
-            if v.causality not in causalities:
-                raise FMUError(f"{instance.path.name}: component {instance.name}: {name} has causality "
-                               f"{v.causality}, expected {' or '.join(causalities)}")
-        self.names = list(names)
-        self.vr = np.array([instance.variable(n).valueReference for n in names], dtype=np.uint32)
-        self.values = np.zeros(len(names))
-        self.vr_p, self.values_p = _ptr(self.vr, _UINT), _ptr(self.values, _DBL)
+def _untyped(function) -> ctypes._CFuncPtr:  # noqa: ANN001
+    """The same C function as a pointer without argument types: ctypes passes our ctypes objects as they are."""
+    return ctypes.CFUNCTYPE(ctypes.c_int)(ctypes.cast(function, ctypes.c_void_p).value)
 
 
 class Slave:
-    """One FMU instance with fixed lists of inputs (set every step) and outputs (read every step)."""
+    """One initialised FMU instance with fixed lists of Real inputs (set every pass) and outputs (read).
 
-    def __init__(self, instance: FMUInstance, inputs: list[str], outputs: list[str]):
-        self.instance = instance
-        self.name = instance.name
-        self.can_rollback = instance.can_rollback
-        self.can_interpolate = instance.can_interpolate
-        self.inputs = _Port(instance, inputs, ("input",))
-        self.outputs = _Port(instance, outputs, ("output", "local"))
-        self.slopes = np.zeros(len(inputs))
-        self._order = np.ones(len(inputs), dtype=np.int32)
-        self._slopes_p, self._order_p = _ptr(self.slopes, _DBL), _ptr(self._order, _INT)
-        dll, self._c = instance.fmu.dll, instance.fmu.component
-        self._set_real, self._get_real = dll.fmi2SetReal, dll.fmi2GetReal
-        self._do_step = dll.fmi2DoStep
-        self._set_der = dll.fmi2SetRealInputDerivatives if self.can_interpolate else None
-        self._state = ctypes.c_void_p()
-        self._get_state, self._set_state = (dll.fmi2GetFMUstate, dll.fmi2SetFMUstate) if self.can_rollback else (None, None)
-        self._free_state = dll.fmi2FreeFMUstate if self.can_rollback else None
+    Buffers (ctypes arrays, indexable like lists): ``values`` and ``slopes`` [unit/s] of the inputs, sent by
+    :meth:`set_inputs`; ``outputs`` filled by :meth:`read`. ``interpolate`` tells whether the slopes are sent
+    (FMI 2.0 input derivatives of order 1, a linear ramp over the step); otherwise inputs are held.
+    ``rollback`` tells whether :meth:`save` / :meth:`restore` may be used.
+    """
 
-    def _check(self, status: int, what: str) -> None:
+    def __init__(self, instance: FMUInstance, inputs: Sequence[str], outputs: Sequence[str],
+                 hold_inputs: bool = False):
+        self.instance, self.name = instance, instance.name
+        self.input_names, self.output_names = list(inputs), list(outputs)
+        self.rollback = instance.can_rollback
+        self.interpolate = instance.can_interpolate and not hold_inputs and bool(inputs)
+        n_in, n_out = len(inputs), len(outputs)
+        self.values, self.slopes = (ctypes.c_double * n_in)(), (ctypes.c_double * n_in)()
+        self.outputs = (ctypes.c_double * n_out)()
+        self._in_vr = (ctypes.c_uint32 * n_in)(*[instance.variable(v).valueReference for v in inputs])
+        self._out_vr = (ctypes.c_uint32 * n_out)(*[instance.variable(v).valueReference for v in outputs])
+        self._n_in, self._n_out = ctypes.c_size_t(n_in), ctypes.c_size_t(n_out)
+        self._c = _C(instance.fmu.component)
+        self._t, self._h = ctypes.c_double(), ctypes.c_double()
+        self._state = _C()
+        self._state_ref = ctypes.byref(self._state)
+        self._no_set_prior = ctypes.c_int(0 if self.rollback else 1)
+        self._fmi3 = instance.fmi_version == 3
+        fmu = instance.fmu
+        if instance.fmi_version == 2:
+            self._set_real, self._get_real = _untyped(fmu.dll.fmi2SetReal), _untyped(fmu.dll.fmi2GetReal)
+            self._do_step = _untyped(fmu.dll.fmi2DoStep)
+            self._set_der = _untyped(fmu.dll.fmi2SetRealInputDerivatives)
+            self._order = (ctypes.c_int * n_in)(*[1] * n_in)
+            names = ("fmi2GetFMUstate", "fmi2SetFMUstate", "fmi2FreeFMUstate")
+            self._in_args = (self._c, self._in_vr, self._n_in, self.values)
+            self._out_args = (self._c, self._out_vr, self._n_out, self.outputs)
+            self._step_args: tuple = (self._c, self._t, self._h, self._no_set_prior)
+        else:
+            self._set_real, self._get_real = _untyped(fmu.dll.fmi3SetFloat64), _untyped(fmu.dll.fmi3GetFloat64)
+            self._do_step = _untyped(fmu.dll.fmi3DoStep)
+            names = ("fmi3GetFMUState", "fmi3SetFMUState", "fmi3FreeFMUState")
+            self._in_args = (self._c, self._in_vr, self._n_in, self.values, self._n_in)
+            self._out_args = (self._c, self._out_vr, self._n_out, self.outputs, self._n_out)
+            self._flags = [ctypes.c_bool() for _ in range(3)]  # eventHandlingNeeded, terminate, earlyReturn
+            self._last_time = ctypes.c_double()
+            self._step_args = (self._c, self._t, self._h, ctypes.c_bool(not self.rollback),
+                               *[ctypes.byref(f) for f in self._flags], ctypes.byref(self._last_time))
+        if self.rollback:
+            self._get_state, self._set_state, self._free_state = (_untyped(getattr(fmu.dll, n)) for n in names)
+
+    def _fail(self, what: str, status: int) -> None:
+        raise self.instance.status_failure(what, status)
+
+    def set_inputs(self, t: float) -> None:
+        """Send ``values`` (at the start ``t`` [s] of the step) and, when interpolating, ``slopes`` [unit/s]."""
+        self._t.value = t
+        status = self._set_real(*self._in_args)
         if status > 1:
-            self.instance._call(what, _raise_status, status)
-
-    def set_inputs(self) -> None:
-        """Send ``inputs.values`` (at the start of the step) and, if supported, ``slopes`` [unit/s]."""
-        n = len(self.inputs.names)
-        if n:
-            self._check(self._set_real(self._c, self.inputs.vr_p, n, self.inputs.values_p), "fmi2SetReal")
-            if self._set_der is not None:
-                self._check(self._set_der(self._c, self.inputs.vr_p, n, self._order_p, self._slopes_p),
-                            "fmi2SetRealInputDerivatives")
+            self._fail(f"setting inputs at t = {self._t.value:.9g} s", status)
+        if self.interpolate:
+            status = self._set_der(self._c, self._in_vr, self._n_in, self._order, self.slopes)
+            if status > 1:
+                self._fail(f"setting input derivatives at t = {self._t.value:.9g} s", status)
 
     def step(self, t: float, h: float) -> None:
-        """Advance from ``t`` to ``t + h``."""
-        self._check(self._do_step(self._c, t, h, 1), f"fmi2DoStep at t = {t:.9g}")
+        """Advance from ``t`` to ``t + h`` [s]."""
+        self._t.value, self._h.value = t, h
+        status = self._do_step(*self._step_args)
+        if status > 1:
+            self._fail(f"doStep at t = {t:.9g} s", status)
+        if self._fmi3 and (self._flags[1].value or self._flags[2].value):
+            reason = "it requested to terminate" if self._flags[1].value else "it returned early"
+            raise FMUError(f"{self.instance.path.name}: component {self.name}: doStep at t = {t:.9g} s "
+                           f"did not complete: {reason}")
 
-    def read(self) -> np.ndarray:
-        """Read the outputs into ``outputs.values`` and return that buffer."""
-        n = len(self.outputs.names)
-        if n:
-            self._check(self._get_real(self._c, self.outputs.vr_p, n, self.outputs.values_p), "fmi2GetReal")
-        return self.outputs.values
+    def read(self) -> None:
+        """Read the outputs into ``outputs``."""
+        status = self._get_real(*self._out_args)
+        if status > 1:
+            self._fail(f"getting outputs at t = {self._t.value + self._h.value:.9g} s", status)
 
     def save(self) -> None:
-        """Store the FMU state (reusing the previous buffer) so that :meth:`restore` can roll back to it."""
-        self._check(self._get_state(self._c, ctypes.byref(self._state)), "fmi2GetFMUstate")
+        """Store the FMU state so that :meth:`restore` can roll back to it.
+
+        The previous state is freed first: FMI allows an FMU to ignore a state passed back for reuse, and some
+        (pythonfmu) then leak it.
+        """
+        if self._state.value:
+            self._free_state(self._c, self._state_ref)
+        status = self._get_state(self._c, self._state_ref)
+        if status > 1:
+            self._fail(f"getting the FMU state at t = {self._t.value + self._h.value:.9g} s", status)
 
     def restore(self) -> None:
         """Roll the FMU back to the state stored by :meth:`save`."""
-        self._check(self._set_state(self._c, self._state), "fmi2SetFMUstate")
+        status = self._set_state(self._c, self._state)
+        if status > 1:
+            self._fail(f"setting the FMU state at t = {self._t.value:.9g} s", status)
 
     def close(self) -> None:
-        """Free the stored state and the instance."""
-        if self._state.value and self._free_state is not None:
-            self._free_state(self._c, ctypes.byref(self._state))
+        """Free the stored state and the instance (idempotent)."""
+        if self._state.value and self.instance.fmu is not None:
+            self._free_state(self._c, self._state_ref)
+            self._state.value = None
         self.instance.close()
-
-
-def _raise_status(status: int) -> None:
-    raise FMUError(f"status {status}")

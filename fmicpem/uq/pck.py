@@ -1,0 +1,133 @@
+"""Step 3 surrogate: polynomial-chaos Kriging (PC-Kriging, thesis Sec. 2.3.2, Eq. 2.36).
+
+The trend is the sparse PCE's selected basis psi_alpha(T(x)) (T the PCE's iso-probabilistic transformation,
+coefficients beta re-estimated by generalised least squares, 2.42); the Gaussian process has an anisotropic
+Matern 5/2 correlation (2.35; the thesis's "5 h'" reads sqrt(5) h'): R(h) = (1 + sqrt(5) t + 5 t^2 / 3)
+exp(-sqrt(5) t), t = ||h / l||, l (d,) in the units of theta. The variance sigma^2 (2.43) is the analytical
+maximum-likelihood estimate; the length scales l maximise the likelihood (2.44) with NLopt LN_BOBYQA from
+``n_starts`` log-uniform Latin-hypercube starting points inside [lower x range, upper x range] per input
+(range of the design; a large upper bound lets an input the trend explains get a long scale). The thesis
+instead minimised the Kriging LOO error with a genetic algorithm (end of Sec. 2.3.2, Sec. 3.2.3, UQLab).
+
+Prediction (2.37, 2.38, with the universal-Kriging trend term, as OpenTURNS computes it) is done in numpy in
+chunks: OpenTURNS evaluates the Matern model through a generic Bessel function, which is slow and memory
+hungry on 1e6 points; the numpy predictor is tested against OpenTURNS.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import openturns as ot
+import scipy.linalg as sla
+from scipy.spatial.distance import cdist
+
+from fmicpem.uq._rng import rng as _rng
+from fmicpem.uq.design import lhs_unit
+from fmicpem.uq.pce import PCEResult, SparsePCE, _as_xy
+
+NU = 2.5
+_ELEMENTS_PER_CHUNK = 10_000_000
+
+
+def matern52(A: np.ndarray, B: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """Matern 5/2 correlation matrix (len(A), len(B)) with anisotropic length scales ``scale`` (2.35)."""
+    s = cdist(A * (np.sqrt(5.0) / scale), B * (np.sqrt(5.0) / scale), "sqeuclidean")
+    np.sqrt(s, out=s)  # sqrt(5) t
+    r = s * s  # in place from here on: 1e6 x N matrices in AK-MCS
+    r /= 3.0
+    r += s
+    r += 1.0
+    np.negative(s, out=s)
+    np.exp(s, out=s)
+    r *= s
+    return r
+
+
+class PCKResult:
+    """A fitted PC-Kriging model: ``gp`` the OpenTURNS GaussianProcessRegressionResult, ``pce`` the PCE
+    whose basis is the trend, ``scale`` (d,) length scales, ``amplitude`` sigma, ``beta`` trend coefficients,
+    ``log_likelihood`` the optimum, ``seed`` of the starting points; :meth:`predict` gives mean and std."""
+
+    def __init__(self, gp: ot.GaussianProcessRegressionResult, pce: PCEResult, X: np.ndarray, Y: np.ndarray,
+                 log_likelihood: float, seed: int, n_starts: int):
+        cov = gp.getCovarianceModel()
+        self.gp, self.pce, self.X, self.Y = gp, pce, X, Y
+        self.scale = np.asarray(cov.getScale())
+        self.amplitude = float(cov.getAmplitude()[0])
+        self.nugget = float(cov.getNuggetFactor())
+        self.beta = np.asarray(gp.getTrendCoefficients()).ravel()
+        self.log_likelihood, self.seed, self.n_starts = log_likelihood, seed, n_starts
+        s2 = self.amplitude ** 2
+        L = np.linalg.cholesky(s2 * (matern52(X, X, self.scale) + self.nugget * np.eye(len(X))))
+        F = pce.basis(X)
+        self._alpha = sla.cho_solve((L, True), Y - F @ self.beta)
+        linv = sla.solve_triangular(L, np.eye(len(X)), lower=True)
+        self._linv_t = np.ascontiguousarray(linv.T)
+        li_f = linv @ F
+        self._kinv_f = linv.T @ li_f  # K^-1 F
+        lg = np.linalg.cholesky(li_f.T @ li_f)  # F^T K^-1 F = Lg Lg^T
+        self._lginv_t = np.ascontiguousarray(sla.solve_triangular(lg, np.eye(len(lg)), lower=True).T)
+
+    def _predict_chunk(self, Xc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        s2 = self.amplitude ** 2
+        Fx = self.pce.basis(Xc)
+        k = s2 * matern52(Xc, self.X, self.scale)
+        mean = Fx @ self.beta + k @ self._alpha
+        V = k @ self._linv_t  # simple-Kriging part: s2 - |L^-1 k|^2
+        w = (k @ self._kinv_f - Fx) @ self._lginv_t  # trend part: u^T (F^T K^-1 F)^-1 u
+        var = s2 - np.einsum("ij,ij->i", V, V) + np.einsum("ij,ij->i", w, w)
+        return mean, np.sqrt(np.maximum(var, 0.0))
+
+    def predict(self, X: np.ndarray, chunk_size: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Kriging mean (2.37) and standard deviation (2.38 with the trend-estimation term) at X (n, d),
+        in chunks of ``chunk_size`` points (default: about 1e7 / N points, N the training size)."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        chunk = chunk_size or max(1000, _ELEMENTS_PER_CHUNK // len(self.X))
+        parts = [self._predict_chunk(X[i:i + chunk]) for i in range(0, len(X), chunk)]
+        if not parts:
+            return np.empty(0), np.empty(0)
+        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+
+
+@dataclass
+class PCK:
+    """PC-Kriging fitter for inputs distributed as ``distribution``.
+
+    ``pce``: the sparse-PCE fitter of the trend (default SparsePCE(distribution)); ``n_starts`` BOBYQA
+    starts; length-scale bounds [``lower``, ``upper``] x design range per input; ``seed`` of the starts.
+    """
+
+    distribution: ot.Distribution
+    pce: SparsePCE | None = None
+    n_starts: int = 10
+    lower: float = 1e-2
+    upper: float = 10.0
+    seed: int = 0
+
+    def fit(self, X: np.ndarray, Y: np.ndarray, pce_result: PCEResult | None = None,
+            start_scale: np.ndarray | None = None) -> PCKResult:
+        """Fit on X (n, d), Y (n,). ``pce_result``: a PCE already fitted on (X, Y) to take the trend from;
+        ``start_scale``: an extra starting point (e.g. the previous AK-MCS step's scales)."""
+        X, Y = _as_xy(X, Y)
+        pce = pce_result or (self.pce or SparsePCE(self.distribution)).fit(X, Y)
+        width = X.max(axis=0) - X.min(axis=0)
+        if np.any(width <= 0):
+            raise ValueError("every input must vary over the design")
+        lo, hi = np.log(self.lower * width), np.log(self.upper * width)
+        starts = np.exp(lo + lhs_unit(self.n_starts, X.shape[1], _rng(self.seed)) * (hi - lo))
+        if start_scale is not None:
+            starts = np.vstack([starts, np.clip(start_scale, np.exp(lo), np.exp(hi))])
+        reduced, T = pce.result.getReducedBasis(), pce.result.getTransformation()
+        trend = ot.Basis([ot.ComposedFunction(reduced[i], T) for i in range(reduced.getSize())])
+        fitter = ot.GaussianProcessFitter(X, Y.reshape(-1, 1), ot.MaternModel(list(width), [float(Y.std()) or 1.0], NU),
+                                          trend)
+        fitter.setOptimizationBounds(ot.Interval(list(np.exp(lo)), list(np.exp(hi))))
+        fitter.setOptimizationAlgorithm(ot.MultiStart(ot.NLopt("LN_BOBYQA"), starts))
+        fitter.run()
+        fitted = fitter.getResult()
+        regression = ot.GaussianProcessRegression(fitted)
+        regression.run()
+        return PCKResult(regression.getResult(), pce, X, Y, float(fitted.getOptimalLogLikelihood()), self.seed,
+                         len(starts))
