@@ -33,7 +33,7 @@ def crude_mc(f, n_chunks, seed=123, chunk=1_000_000):
     return sum(np.count_nonzero(f(gen.standard_normal((chunk, 2))) <= 0) for _ in range(n_chunks)) / (n_chunks * chunk)
 
 
-def run(f, calls, **kw):
+def run(f, calls, limit=LimitState(0.0), **kw):
     design = nested_lhs(DIST, 16, seed=0)
 
     def evaluate(x):
@@ -41,7 +41,7 @@ def run(f, calls, **kw):
         return f(x)
 
     options = dict(batch_size=8, pck=FITTER, seed=1, budget=200) | kw
-    return AKMCS(DIST, LimitState(0.0), **options).run(design.x, f(design.x), evaluate)
+    return AKMCS(DIST, limit, **options).run(design.x, f(design.x), evaluate)
 
 
 def test_example_12_pf_within_its_confidence_interval():
@@ -122,3 +122,10 @@ def test_verdict_and_clopper_pearson():
     low, high = clopper_pearson(10, 1000)
     assert low < 0.01 < high
     assert pytest.approx(0.0049, abs=2e-4) == low
+
+
+def test_failure_above_mirrors_failure_below():
+    """Failure 'above' on -M (phi >= 0 fails) gives the P_f of failure 'below' on M (phi <= 0 fails)."""
+    below = run(example_12, [], cov_target=0.2, n_mc_initial=200_000)
+    above = run(lambda x: -example_12(x), [], limit=LimitState(0.0, "above"), cov_target=0.2, n_mc_initial=200_000)
+    assert above.converged and above.pf == pytest.approx(below.pf, rel=0.02) and above.pf > 0

@@ -11,7 +11,7 @@ import argparse
 import importlib
 import sys
 
-COMMANDS = ["example", "modes", "info", "simulate", "evaluate"]
+COMMANDS = ["example", "modes", "info", "simulate", "evaluate", "fidelity", "assess", "bounds-check"]
 
 
 class CLIError(Exception):

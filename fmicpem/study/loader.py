@@ -42,6 +42,10 @@ Example (thesis Sec. 3.3, see ``models/oscillator/study.toml``)::
     phi_adm = 0.70                        # minimum admissible value of the indicator
     eps_adm = 1e-3                        # maximum admissible P[phi < phi_adm]
     indicator = "phi"                     # optional (default: the first indicator)
+
+    [analysis]                            # optional: sizes and stopping rules of `fmicpem fidelity`,
+    initial_size = 25                     #   see fmicpem.study.analysis
+    doublings = 2
 '''
 
 from __future__ import annotations
@@ -51,6 +55,7 @@ from pathlib import Path
 
 from fmicpem.fidelity import FidelityIndicator, Indicator, PowerMismatchIndicator, QoI, bond_sides
 from fmicpem.master import MasterSettings
+from fmicpem.study.analysis import read_analysis
 from fmicpem.study.excitation import Excitation, make_excitation
 from fmicpem.study.fields import StudyError, Table
 from fmicpem.study.study import Study
@@ -79,7 +84,8 @@ def load_study(path: str | Path) -> Study:
     reliability = top.table("reliability")
     study = Study(system, theta, excitation, indicators, _settings(settings, system, qois, recorded),
                   phi_adm=reliability.get("phi_adm", float), eps_adm=reliability.get("eps_adm", float),
-                  reliability_indicator=reliability.get("indicator", str, next(iter(indicators))), path=path)
+                  reliability_indicator=reliability.get("indicator", str, next(iter(indicators))), path=path,
+                  analysis=read_analysis(top.table("analysis", {}), [p.name for p in theta]))
     if study.reliability_indicator not in indicators:
         reliability.fail("indicator", f"no indicator '{study.reliability_indicator}'")
     if not 0 < study.eps_adm < 1:

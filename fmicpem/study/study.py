@@ -18,6 +18,7 @@ import openturns as ot
 
 from fmicpem.fidelity import Indicator, IndicatorValue
 from fmicpem.master import CoSimulation, CoSimulationResult, MasterSettings
+from fmicpem.study.analysis import AnalysisSettings
 from fmicpem.study.distributions import joint_distribution
 from fmicpem.study.excitation import Excitation
 from fmicpem.study.fields import StudyError
@@ -40,6 +41,7 @@ class Study:
     eps_adm: float
     reliability_indicator: str
     path: Path | None = None
+    analysis: AnalysisSettings = field(default_factory=AnalysisSettings)
     _emulated: CoSimulationResult | None = field(default=None, init=False, repr=False, compare=False)
 
     @property

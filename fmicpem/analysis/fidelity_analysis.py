@@ -1,0 +1,168 @@
+"""Steps 1-3 of the thesis's method on a study, run in parallel and stored as they finish.
+
+1. Nested Latin hypercube of Theta (sizes N0 2^k) co-simulated on the chosen executor (each run stored at once;
+   ``resume`` skips the finished ones).
+2. Sparse PCE of every indicator on the whole design and on its nested prefixes (moments, Sobol' indices,
+   LOO error, convergence with N).
+3. AK-MCS with PC-Kriging on the reliability indicator: P_f = P[phi < phi_adm] with its interval and history,
+   the RQ2 verdict against eps_adm; the RQ3 admissible intervals and maps from the final PC-Kriging.
+The time series of the best, median and worst runs are kept. Everything lands in ``out``: ``runs.sqlite``,
+``summary.json``, ``surrogates.pkl`` (for ``fmicpem assess`` / ``bounds-check``), figures and ``report.html``.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+import pickle
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from fmicpem.analysis.runs import open_study, prepare_reference, run_task
+from fmicpem.execution import Store, make_tasks, record_series, run_batch
+from fmicpem.fidelity.indicators import PHI_MIN
+from fmicpem.study import Study
+from fmicpem.uq import AKMCS, PCK, FidelityBounds, LimitState, SparsePCE, nested_lhs, pce_convergence, quantile_ranges
+
+SURROGATES = "surrogates.pkl"
+Log = Callable[[str], None]
+
+
+@dataclass
+class AnalysisResult:
+    """What :meth:`FidelityAnalysis.run` found; ``summary`` is what ``summary.json`` holds."""
+
+    summary: dict
+    pce: dict = field(default_factory=dict)  # indicator -> PCEResult (OpenTURNS result in .result)
+    convergence: dict = field(default_factory=dict)  # indicator -> PCEConvergence
+    akmcs: object | None = None  # AKMCSResult
+    bounds: object | None = None  # FidelityBounds
+    X: np.ndarray | None = None  # every co-simulated theta (design, then enrichment)
+    rows: list = field(default_factory=list)  # stored runs, in X order
+    out: Path | None = None
+
+
+@dataclass
+class FidelityAnalysis:
+    """The analysis of the study file ``study_path`` into the folder ``out``.
+
+    executor: "local", "dask-local" or a Dask scheduler address; workers: processes (local/dask-local);
+    resume: continue a killed analysis in ``out``; budget: overrides the study's AK-MCS budget;
+    stop_time: overrides the duration T [s] (quick looks); log: receives messages; progress: receives a
+    :class:`fmicpem.execution.Progress` after every stored run.
+    """
+
+    study_path: Path
+    out: Path
+    executor: str = "local"
+    workers: int = 2
+    resume: bool = False
+    budget: int | None = None
+    stop_time: float | None = None
+    log: Log | None = None
+    progress: Callable | None = None
+    _X: np.ndarray = field(init=False, repr=False)
+
+    def _say(self, text: str) -> None:
+        if self.log is not None:
+            self.log(text)
+
+    def _identity(self) -> str:
+        text = Path(self.study_path).read_bytes() + repr(self.stop_time).encode()
+        return hashlib.sha256(text).hexdigest()[:16]
+
+    def _evaluate(self, study: Study, store: Store, task_fn, X_new: np.ndarray) -> list[dict]:  # noqa: ANN001
+        """Co-simulate the new points (appended to every point so far, so keys and seeds follow the order)."""
+        first = len(self._X)
+        self._X = np.vstack([self._X, X_new]) if first else np.asarray(X_new, float)
+        tasks = make_tasks(self._X, self._identity(), study.settings.seed)  # the finished ones are skipped
+        started = time.perf_counter()
+        rows = run_batch(task_fn, tasks, store, executor=self.executor, workers=self.workers,
+                         timeout=study.analysis.timeout, resume=True, progress=self.progress)[first:]
+        self._say(f"{len(rows)} runs in {time.perf_counter() - started:.1f} s")
+        return rows
+
+    def run(self) -> AnalysisResult:
+        study = open_study(self.study_path, self.stop_time)
+        settings = study.analysis
+        self.out.mkdir(parents=True, exist_ok=True)
+        store = Store(self.out)
+        if store.done() and not self.resume:
+            raise ValueError(f"{self.out} already holds runs: pass --resume to continue that analysis, or "
+                             "choose another folder")
+        self._say("emulated system ...")
+        reference = prepare_reference(study, self.out)
+        task_fn = functools.partial(run_task, study_path=str(Path(self.study_path).resolve()),
+                                    stop_time=self.stop_time, reference=str(reference))
+        distribution = study.distribution()
+        design = nested_lhs(distribution, settings.initial_size, settings.doublings, seed=study.settings.seed)
+        self._X = np.empty((0, len(study.theta)))
+        self._say(f"Step 1: {len(design.x)} co-simulations (nested LHS {', '.join(map(str, design.sizes))})")
+        rows = self._evaluate(study, store, task_fn, design.x)
+        result = AnalysisResult({}, X=design.x, rows=rows, out=self.out)
+        Y = {name: _values(rows, name) for name in study.indicators}
+        self._say("Step 2: sparse PCE")
+        fitter = SparsePCE(distribution, degrees=range(1, settings.max_degree + 1), q=settings.q)
+        for name, y in Y.items():
+            ok = np.isfinite(y)
+            result.convergence[name] = pce_convergence(fitter, design.x[ok], y[ok],
+                                                       [n for n in design.sizes if n <= ok.sum()] or [ok.sum()])
+            result.pce[name] = result.convergence[name].results[-1]
+        limit = LimitState(study.phi_adm, "below")
+        budget = settings.budget if self.budget is None else self.budget
+        if budget > 0:
+            self._say(f"Step 3: AK-MCS on {study.reliability_indicator} (budget {budget})")
+            evaluate = functools.partial(self._enrich, study, store, task_fn, result)
+            ak = AKMCS(distribution, limit, batch_size=settings.batch_size or self.workers,
+                       tolerance=settings.tolerance, budget=budget, cov_target=settings.cov_target,
+                       n_mc_max=settings.max_population, pck=PCK(distribution, pce=fitter), seed=study.settings.seed)
+            y = Y[study.reliability_indicator]
+            ok = np.isfinite(y)
+            result.akmcs = ak.run(design.x[ok], y[ok], evaluate)
+            result.bounds = FidelityBounds(result.akmcs.pck, limit, study.nominal, quantile_ranges(distribution))
+        result.X = self._X
+        self._say("time series of the best, median and worst runs")
+        series = record_series(task_fn, make_tasks(self._X, self._identity(), study.settings.seed), store,
+                               f"{study.reliability_indicator}.value", executor=self.executor, workers=self.workers)
+        with open(self.out / SURROGATES, "wb") as f:
+            pickle.dump({"names": study.names, "pce": result.pce,
+                         "pck": result.akmcs.pck if result.akmcs else None, "phi_adm": study.phi_adm}, f)
+        from fmicpem.analysis.summary import summarise
+
+        result.summary = summarise(study, result, design.sizes, series, budget)
+        (self.out / "summary.json").write_text(json.dumps(result.summary, indent=2))
+        from fmicpem.analysis.report import write_report
+
+        write_report(study, result, self.out)
+        store.close()
+        return result
+
+    def _enrich(self, study: Study, store: Store, task_fn, result: AnalysisResult, X_new: np.ndarray) -> np.ndarray:  # noqa: ANN001
+        rows = self._evaluate(study, store, task_fn, X_new)
+        result.rows.extend(rows)
+        y = _values(rows, study.reliability_indicator)
+        return np.where(np.isfinite(y), y, PHI_MIN)  # a failed run counts as unstable (conservative)
+
+
+def _values(rows: list[dict], name: str) -> np.ndarray:
+    """Indicator ``name`` of each stored run (NaN for failed runs)."""
+    out = []
+    for row in rows:
+        value = (row.get("indicators") or {}).get(name)
+        value = value.get("value") if isinstance(value, dict) else value
+        out.append(np.nan if value is None or row["status"] == "failed" else float(value))
+    return np.array(out)
+
+
+def load_surrogates(out: Path) -> dict:
+    """The surrogates a finished analysis left in ``out`` (names, PCE per indicator, PCK, phi_adm)."""
+    path = Path(out) / SURROGATES
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no surrogates: run `fmicpem fidelity STUDY --out {out}` first")
+    with open(path, "rb") as f:
+        return pickle.load(f)

@@ -1,0 +1,61 @@
+"""``summary.json`` of a fidelity analysis: numbers a person or a script reads back."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fmicpem.study import Study
+
+
+def _round(x: float, digits: int = 6) -> float | None:
+    return None if x is None or not np.isfinite(x) else float(np.format_float_positional(x, digits, fractional=False, trim="-"))
+
+
+def _pce(result, names: list[str]) -> dict:  # noqa: ANN001
+    second = result.second_order
+    return {
+        "N": result.n, "degree": result.degree, "terms": result.n_terms, "loo_error": _round(result.loo_error),
+        "mean": _round(result.mean), "std": _round(result.std),
+        "first_order": {n: _round(v) for n, v in zip(names, result.first_order)},
+        "total_order": {n: _round(v) for n, v in zip(names, result.total_order)},
+        "second_order": {f"{names[i]}*{names[j]}": _round(second[i, j])
+                         for i in range(len(names)) for j in range(i + 1, len(names))},
+        "moments_check": {"consistent": bool(result.moments.consistent), "message": result.moments.message,
+                          "sample_mean": _round(result.moments.sample_mean),
+                          "sample_std": _round(float(np.sqrt(result.moments.sample_variance)))},
+    }
+
+
+def summarise(study: Study, result, sizes, series: dict, budget: int) -> dict:  # noqa: ANN001
+    """Moments, LOO, Sobol' indices and their convergence with N, P_f with interval and history, evaluation
+    counts, wall time, verdicts (see :class:`fmicpem.analysis.AnalysisResult`)."""
+    names = study.names
+    statuses = [row["status"] for row in result.rows]
+    out = {
+        "study": str(study.path), "theta": names, "design_sizes": list(sizes), "seed": study.settings.seed,
+        "evaluations": {"total": len(result.rows), "design": int(sizes[-1]), "enrichment": len(result.rows) - int(sizes[-1]),
+                        "ok": statuses.count("ok"), "unstable": statuses.count("unstable"),
+                        "failed": statuses.count("failed"),
+                        "wall_time_s": round(float(sum(row["wall_time"] or 0.0 for row in result.rows)), 2)},
+        "indicators": {}, "series": {k: str(v) for k, v in series.items()},
+    }
+    for name, pce in result.pce.items():
+        entry = _pce(pce, names)
+        entry["convergence"] = [_pce(r, names) | {"N": n} for n, r in zip(result.convergence[name].sizes,
+                                                                           result.convergence[name].results)]
+        out["indicators"][name] = entry
+    if result.akmcs is not None:
+        ak = result.akmcs
+        verdict = ak.verdict(study.eps_adm)
+        out["reliability"] = {
+            "indicator": study.reliability_indicator, "phi_adm": study.phi_adm, "eps_adm": study.eps_adm,
+            "pf": _round(ak.pf), "ci": [_round(c) for c in ak.ci], "pf_bounds": [_round(ak.pf_lower), _round(ak.pf_upper)],
+            "converged": bool(ak.converged), "reason": ak.reason, "budget": budget,
+            "history": [{k: (_round(v) if isinstance(v, float) else v) for k, v in row.items()}
+                        for row in ak.table().to_dict("records")],
+            "verdict": {"robust": verdict.robust, "message": verdict.message},
+        }
+        out["bounds"] = [{"theta": names[iv.index], "nominal": _round(float(study.nominal[iv.index])),
+                          "admissible": [[_round(a), _round(b)] for a, b in iv.intervals]}
+                         for iv in result.bounds.intervals()]
+    return out
