@@ -1,6 +1,8 @@
 """PC-Kriging (fmicpem.uq.pck): numpy Matern 5/2 predictor against OpenTURNS, interpolation, gain over the
 PCE alone, seeds."""
 
+import pickle
+
 import numpy as np
 import openturns as ot
 import pytest
@@ -61,3 +63,11 @@ def test_same_seed_same_fit():
     assert np.array_equal(a.scale, b.scale) and a.amplitude == b.amplitude
     x = d.x[:5] + 0.01
     assert np.array_equal(a.predict(x)[0], b.predict(x)[0])
+
+
+def test_pickle_round_trip(fitted):
+    """A fitted PCK (with its PCE) survives pickle and predicts the same numbers afterwards."""
+    again = pickle.loads(pickle.dumps(fitted))
+    x = np.asarray(DIST.getSample(50))
+    assert np.array_equal(again.predict(x)[0], fitted.predict(x)[0])
+    assert np.array_equal(again.pce.predict(x), fitted.pce.predict(x))

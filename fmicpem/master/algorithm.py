@@ -49,7 +49,13 @@ class MasterSettings:
     seed: seed of every random artefact realisation; blowup: a coupled or recorded signal whose magnitude
     exceeds this (in its unit) marks the run unstable; record: extra "component.variable" outputs to record
     (quantities of interest); hold_inputs: hold every input over a step even where the FMU could ramp it
-    (to compare with FMUs that cannot interpolate).
+    (to compare with FMUs that cannot interpolate); relaxation: under-relaxation factor omega in (0, 1] of
+    the iterates, u_in <- u_in + omega (u_out - u_in) (1: none, the thesis's Algorithm 1); aitken: adapt
+    omega at every pass by Aitken's Delta^2 rule on the residual scaled by the tolerances (starting from
+    ``relaxation``). Relaxation changes the path to the fixed point, not the fixed point: it makes
+    iterations converge where two substructures of similar impedance meet (e.g. a cable cut in two).
+    extrapolate: start each step's iterations from the linear extrapolation 2 u(t_n) - u(t_n-1) instead of
+    u(t_n) (Algorithm 1 line 6); fewer passes, the same fixed point within the tolerances.
     """
 
     dt: float
@@ -61,6 +67,9 @@ class MasterSettings:
     blowup: float = 1e15
     record: list[str] = field(default_factory=list)
     hold_inputs: bool = False
+    relaxation: float = 1.0
+    aitken: bool = False
+    extrapolate: bool = False
 
     def n_steps(self) -> int:
         """Number of synchronisation steps; ValueError if a setting is out of range."""
@@ -75,6 +84,8 @@ class MasterSettings:
             raise ValueError(f"settings: max_iterations must be >= 1, got {self.max_iterations}")
         if not self.blowup > 0:
             raise ValueError(f"settings: blowup must be > 0, got {self.blowup}")
+        if not 0 < self.relaxation <= 1:
+            raise ValueError(f"settings: relaxation must be in (0, 1], got {self.relaxation}")
         return n
 
 
@@ -140,6 +151,33 @@ class CoSimulation:
         return recorder.result(self.settings.dt, status, message, notes, time.perf_counter() - started)
 
 
+class Relaxation:
+    """Under-relaxation of the iterates between passes, fixed or adapted by Aitken's Delta^2 rule.
+
+    The residual r_k = (u_out - u_in) / abs_tol is dimensionless, so forces and velocities weigh alike;
+    omega_k = -omega_{k-1} r_{k-1}.(r_k - r_{k-1}) / |r_k - r_{k-1}|^2, kept within [0.01, 1].
+    """
+
+    def __init__(self, omega: float, aitken: bool, abs_tol: list[float]):
+        self.omega0, self.aitken = omega, aitken
+        self.scale = np.array([1.0 / a if a > 0 else 1.0 for a in abs_tol])
+        self.omega, self.last = omega, None
+
+    def update(self, k: int, u_out: list[float], u_in: list[float]) -> None:
+        """Replace ``u_out`` (pass k's outputs) by the relaxed iterate for the next pass."""
+        out, inp = np.asarray(u_out), np.asarray(u_in)
+        r = (out - inp) * self.scale
+        if k == 0 or not self.aitken:
+            self.omega = self.omega0
+        elif self.last is not None:
+            dr = r - self.last
+            denominator = float(dr @ dr)
+            if denominator > 0:
+                self.omega = min(1.0, max(0.01, -self.omega * float(self.last @ dr) / denominator))
+        self.last = r
+        u_out[:] = (inp + self.omega * (out - inp)).tolist()
+
+
 class _Stop(Exception):
     """Ends a run early with a status ("unstable" or "failed") and a one-line message."""
 
@@ -198,7 +236,10 @@ class _Loop:
             self.nodes.append(_Node(sl, inputs, direct, groups.get(name, []), exc, self.dt))
         tolerances = [system.tolerances(c.name) for c in system.connections]
         self.abs_tol, self.rel_tol = [a for a, _ in tolerances], [r for _, r in tolerances]
+        self.relax = (Relaxation(s.relaxation, s.aitken, self.abs_tol)
+                      if s.relaxation < 1 or s.aitken else None)
         self.u_now, self.u_next, self.previous = [0.0] * n_conn, [0.0] * n_conn, [0.0] * n_conn
+        self.u_before = [0.0] * n_conn  # u(t_n-1), for the extrapolated first iterate
         recorder.bind({n: sl.outputs for n, sl in self.slaves.items()}, self.u_now)
 
     def _chains(self, system: System, w: Wiring, seed: int) -> tuple[list[ArtefactChain], dict[str, list]]:
@@ -306,8 +347,12 @@ class _Loop:
             for sl in self.order:
                 sl.save()
         chain_states = [chain.get_state() for chain in self.chains]
-        u_next[:] = u_now
-        previous[:] = u_now
+        if s.extrapolate and stepping and n > 0:
+            u_next[:] = [2.0 * a - b for a, b in zip(u_now, self.u_before)]
+        else:
+            u_next[:] = u_now
+        previous[:] = u_next
+        self.u_before[:] = u_now
         jacobi = s.method == "jacobi"
         worst, converged = 0.0, False
         for k in range(passes):
@@ -327,6 +372,8 @@ class _Loop:
                     converged = False
             if converged:
                 break
+            if self.relax is not None:
+                self.relax.update(k, u_next, previous)
             previous[:] = u_next
         u_now[:] = u_next
         return k + 1, worst, converged or not iterative

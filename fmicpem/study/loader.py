@@ -13,6 +13,9 @@ Example (thesis Sec. 3.3, see ``models/oscillator/study.toml``)::
     method = "gauss-seidel"               # optional, or "jacobi"
     order = ["Sigma2", "Sigma1"]          # optional Gauss-Seidel order
     seed = 0                              # optional seed of random artefacts
+    relaxation = 1.0                      # optional under-relaxation of the iterates (see MasterSettings)
+    aitken = false                        # optional Aitken-adapted relaxation
+    extrapolate = false                   # optional linear extrapolation of the first iterate
 
     [[theta]]                             # one per artefact parameter, in theta order
     name = "alpha_s"
@@ -197,7 +200,9 @@ def _settings(table: Table, system: System, qois: dict[str, QoI], recorded: set[
         dt=table.get("dt", float), t_end=table.get("stop_time", float),
         max_iterations=table.get("max_iterations", int, 100), method=table.get("method", str, "gauss-seidel"),
         order=table.get("order", list, None), seed=table.get("seed", int, 0),
-        record=[q.signal for q in qois.values() if q.signal not in recorded])
+        record=[q.signal for q in qois.values() if q.signal not in recorded],
+        relaxation=table.get("relaxation", float, 1.0), aitken=table.get("aitken", bool, False),
+        extrapolate=table.get("extrapolate", bool, False))
     names = [c.name for c in system.components]
     if settings.order is not None and sorted(map(str, settings.order)) != sorted(names):
         table.fail("order", f"must list every component once: {', '.join(names)}")
