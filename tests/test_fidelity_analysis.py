@@ -1,0 +1,115 @@
+"""`fmicpem fidelity`, `assess` and `bounds-check` end to end on a short version of the oscillator study."""
+
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory) -> Path:
+    """models/oscillator/study.toml with T = 4 s, a 12 + 24 design and one AK-MCS step of 8 runs."""
+    text = (ROOT / "models" / "oscillator" / "study.toml").read_text()
+    system = (ROOT / "models" / "oscillator" / "system.ssd").as_posix()
+    text = text.replace('system = "system.ssd"', f'system = "{system}"').replace("stop_time = 100.0", "stop_time = 4.0")
+    head, _, _ = text.partition("[analysis]")
+    text = head + ('[analysis]\ninitial_size = 12\ndoublings = 1\nbatch_size = 8\nbudget = 8\n'
+                   'maps = [["tau_s", "tau_a"]]\n')
+    path = tmp_path_factory.mktemp("study") / "short.toml"
+    path.write_text(text)
+    return path
+
+
+def _cli(*args: str, **kwargs) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "fmicpem.cli", *args], capture_output=True, text=True, cwd=ROOT,
+                          **kwargs)
+
+
+@pytest.fixture(scope="module")
+def analysis(study, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("analysis")
+    done = _cli("fidelity", str(study), "--out", str(out), "--workers", "2", "--quiet")
+    assert done.returncode == 0, done.stderr
+    return out
+
+
+def test_fidelity_writes_summary_figures_and_report(analysis):
+    """The analysis stores every run, reports PCE moments and Sobol' indices for both indicators with their
+    convergence over the nested sizes, P_f with an interval, admissible intervals, figures and report.html;
+    over 4 s the delays dominate phi as in thesis Sec. 3.3.2 (total indices of the delays above the gains)."""
+    summary = json.loads((analysis / "summary.json").read_text())
+    assert summary["design_sizes"] == [12, 24]
+    assert summary["evaluations"]["total"] == 24 + summary["evaluations"]["enrichment"]
+    assert summary["evaluations"]["failed"] == 0
+    phi = summary["indicators"]["phi"]
+    assert [c["N"] for c in phi["convergence"]] == [12, 24]
+    assert min(phi["total_order"]["tau_s"], phi["total_order"]["tau_a"]) > \
+        max(phi["total_order"]["alpha_s"], phi["total_order"]["alpha_a"])
+    rel = summary["reliability"]
+    assert rel["ci"][0] <= rel["pf"] <= rel["ci"][1]
+    assert {b["theta"] for b in summary["bounds"]} == {"alpha_s", "tau_s", "alpha_a", "tau_a"}
+    for name in ("scatter_phi.png", "sobol_phi.png", "distribution_phi.png", "pf_history.png", "enrichment.png",
+                 "series.png", "report.html", "surrogates.pkl", "emulated.csv"):
+        assert (analysis / name).stat().st_size > 500, name
+    rows = sqlite3.connect(analysis / "runs.sqlite").execute("select count(*) from runs").fetchone()[0]
+    assert rows == summary["evaluations"]["total"]
+
+
+def test_refuses_an_existing_analysis_without_resume(study, analysis):
+    """A second run into the same folder without --resume is refused in one line naming --resume."""
+    again = _cli("fidelity", str(study), "--out", str(analysis), "--quiet")
+    assert again.returncode == 2 and "--resume" in again.stderr and len(again.stderr.strip().splitlines()) == 1
+
+
+def test_bounds_check_and_assess_use_the_surrogates(study, analysis, tmp_path):
+    """bounds-check answers for the nominal theta (no artefacts: admissible) and assess predicts phi for a
+    CSV of measured theta; larger delays predict a lower phi."""
+    check = _cli("bounds-check", str(study), "--out", str(analysis), "--theta", "1.0,0.0,1.0,0.0")
+    assert check.returncode == 0, check.stderr
+    answer = json.loads(check.stdout)
+    assert answer["admissible"] and 0.5 < answer["probability_admissible"] <= 1.0
+    csv = tmp_path / "measured.csv"
+    csv.write_text("alpha_s,tau_s,alpha_a,tau_a\n1.0,0.002,1.0,0.002\n1.0,0.018,1.0,0.018\n")
+    assessed = _cli("assess", str(study), "--out", str(analysis), "--theta-file", str(csv))
+    assert assessed.returncode == 0, assessed.stderr
+    phi = json.loads(assessed.stdout)["predictions"][0]["pce_mean"]
+    assert phi[0] > phi[1]
+
+
+def test_killed_analysis_resumes_without_recomputing(study, analysis, tmp_path):
+    """SIGKILL part-way through the design, then --resume: the runs finished before the kill are not run
+    again (their finish times are unchanged) and the summary equals the uninterrupted analysis's."""
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "fmicpem.cli", "fidelity", str(study), "--out", str(out),
+                             "--workers", "2", "--quiet"], cwd=ROOT, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    db = out / "runs.sqlite"
+    deadline = time.time() + 120
+    count = 0
+    while time.time() < deadline and count < 6:
+        time.sleep(0.2)
+        if db.exists():
+            try:
+                count = sqlite3.connect(db).execute("select count(*) from runs").fetchone()[0]
+            except sqlite3.Error:
+                pass
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert 6 <= count < 24, count
+    before = dict(sqlite3.connect(db).execute("select key, finished from runs").fetchall())
+    resumed = _cli("fidelity", str(study), "--out", str(out), "--workers", "2", "--quiet", "--resume")
+    assert resumed.returncode == 0, resumed.stderr
+    after = dict(sqlite3.connect(db).execute("select key, finished from runs").fetchall())
+    assert all(after[k] == v for k, v in before.items())
+    mine, reference = (json.loads((d / "summary.json").read_text()) for d in (out, analysis))
+    for s in (mine, reference):
+        s.pop("study"), s["evaluations"].pop("wall_time_s"), s.pop("series")
+    assert mine == reference
