@@ -127,8 +127,13 @@ class FidelityAnalysis:
             result.bounds = FidelityBounds(result.akmcs.pck, limit, study.nominal, quantile_ranges(distribution))
         result.X = self._X
         self._say("time series of the best, median and worst runs")
-        series = record_series(task_fn, make_tasks(self._X, self._identity(), study.settings.seed), store,
-                               f"{study.reliability_indicator}.value", executor=self.executor, workers=self.workers)
+        try:
+            series = record_series(task_fn, make_tasks(self._X, self._identity(), study.settings.seed), store,
+                                   f"{study.reliability_indicator}.value", executor=self.executor,
+                                   workers=self.workers)
+        except RuntimeError as error:  # a rerun that does not reproduce its stored run: say so, keep the rest
+            self._say(f"warning: time series not kept: {error}")
+            series = {}
         with open(self.out / SURROGATES, "wb") as f:
             pickle.dump({"names": study.names, "pce": result.pce,
                          "pck": result.akmcs.pck if result.akmcs else None, "phi_adm": study.phi_adm}, f)
