@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import math
 import os
+import platform
 import subprocess
 import sys
 
@@ -249,7 +251,7 @@ def test_dynamics_sine_steady_state_matches_transfer_function(spec, transfer):
 
 
 def test_dynamics_start_in_equilibrium_and_act_per_component():
-    """Dynamic blocks start in equilibrium with x_0 and process each component independently."""
+    """Dynamic blocks start in equilibrium with x_0 and process each component independently (bitwise)."""
     x = np.random.default_rng(7).normal(size=(80, 2)) + 3.0
     x[:5] = x[0]
     for spec in (S("first_order", {"time_constant": 0.05}),
@@ -257,7 +259,7 @@ def test_dynamics_start_in_equilibrium_and_act_per_component():
         y = run([spec], x, 0.01)[0]
         np.testing.assert_allclose(y[:5], np.repeat(x[:1], 5, axis=0), rtol=1e-13)
         for c in range(2):
-            np.testing.assert_allclose(y[:, c], run([spec], x[:, c], 0.01)[0][:, 0], rtol=0, atol=1e-14)
+            assert np.array_equal(y[:, c], run([spec], x[:, c], 0.01)[0][:, 0])
 
 
 # ----------------------------------------------------------------------------------------------- randomness
@@ -326,6 +328,126 @@ def test_outputs_do_not_depend_on_process_hash_seed():
     out = subprocess.run([sys.executable, "-c", code, root], capture_output=True, text=True, env=env, check=True)
     expected = run(MIXED, MIXED_INPUT, 0.01, seed=5, connection="a.f->b.f")[0]
     assert out.stdout == expected.tobytes().hex()
+
+
+# ------------------------------------------------------------------- run length and CPU independence
+
+RANDOM = {
+    "noise": [S("noise", {"variance": [0.5, 2.0]})],
+    "drift": [S("drift", {"rate": 2.0, "std": [0.3, 1.0]})],
+    "signal_loss": [S("signal_loss", {"probability": 0.05, "rate": 8.0})],
+    "mixed": MIXED,
+}
+assert {spec.kind for specs in RANDOM.values() for spec in specs} >= {"noise", "drift", "signal_loss"}
+
+
+@pytest.mark.parametrize("kind", sorted(RANDOM))
+@pytest.mark.parametrize("n_short, n_long", [(150, 300), (150, 1237), (0, 40)])
+def test_a_run_is_a_prefix_of_a_longer_run_with_the_same_seed(kind, n_short, n_long):
+    """The realisation at step k does not depend on n_steps (duration T): with the same seed, connection and
+    inputs, a run of n_short steps gives bitwise the first n_short + 1 outputs of a run of n_long steps, for
+    every random kind; the signal-loss events are the same (the last one cut at the end of the shorter run)."""
+    x = np.random.default_rng(12).normal(size=(n_long + 1, 2))
+    short, chain_short = run(RANDOM[kind], x[:n_short + 1], 0.01, seed=4)
+    long, chain_long = run(RANDOM[kind], x, 0.01, seed=4)
+    assert np.array_equal(short, long[:n_short + 1])
+    for a, b in zip(chain_short.blocks, chain_long.blocks):
+        if a.kind == "signal_loss":
+            assert a.events == tuple((s, min(n, n_short + 1 - s)) for s, n in b.events if s <= n_short)
+            assert len(b.events) > 5 or n_short == 0
+
+
+def reference_delay(x, ratio):
+    """Pure-Python delay by ratio*dt: y_k = x_0 for k <= ratio, else (1 - w) x_i + w x_{i+1}, p = k - ratio."""
+    y = []
+    for k in range(len(x)):
+        p = max(k - ratio, 0.0)
+        i = math.floor(p)
+        w = p - i
+        y.append([(1.0 - w) * a + w * b for a, b in zip(x[i], x[i + 1])] if w else list(x[i]))
+    return y
+
+
+def reference_linear(block, x, dt):
+    """Pure-Python filter of base.LinearBlock in its documented order from the block's discretisation:
+    y_k = C.xi_k + (D + C.G2) u_k, xi_{k+1} = Phi xi_k + ((G1 - G2) + Phi.G2) u_k, xi_0 = (x_eq - G2) u_0."""
+    phi, g1, g2, c, d, x_eq = block.discretise(dt)
+    n = len(g1)
+
+    def dot(u, v):
+        acc = u[0] * v[0]
+        for j in range(1, n):
+            acc = acc + u[j] * v[j]
+        return acc
+
+    out = []
+    for comp in range(len(x[0])):
+        u = [row[comp] for row in x]
+        xi = [(x_eq[r] - g2[r]) * u[0] for r in range(n)]
+        y = []
+        for uk in u:
+            y.append(dot(c, xi) + (d + dot(c, g2)) * uk)
+            xi = [dot(phi[r], xi) + ((g1[r] - g2[r]) + dot(phi[r], g2)) * uk for r in range(n)]
+        out.append(y)
+    return [list(row) for row in zip(*out)]
+
+
+@pytest.mark.parametrize("spec", [S("delay", {"duration": 0.013}), S("delay", {"duration": 0.0047}),
+                                  S("first_order", {"time_constant": 0.03}),
+                                  S("second_order", {"natural_frequency": 30.0, "damping_ratio": 0.4}),
+                                  S("second_order", {"natural_frequency": 300.0, "damping_ratio": 2.0})])
+def test_delay_and_filters_are_bitwise_a_pure_python_reference(spec):
+    """No BLAS in the per-step arithmetic: delay interpolation and first/second-order filters equal, bitwise, a
+    pure-Python implementation of their documented evaluation order (np.dot or @ through OpenBLAS round
+    differently with some CPU kernels, e.g. the AVX-512 one)."""
+    dt = 0.01
+    x = np.random.default_rng(13).normal(size=(60, 3)).tolist()
+    y, chain = run([spec], x, dt)
+    if spec.kind == "delay":
+        expected = reference_delay(x, spec.params["duration"] / dt)
+    else:
+        expected = reference_linear(chain.blocks[0], x, dt)
+    assert y.tolist() == expected
+
+
+def test_coefficients_are_plain_floats_from_the_pure_python_expm():
+    """Filter and drift coefficients come from the pure-Python base.expm (libm's exp/expm1 and scipy's expm may
+    differ in the last bits between platforms and CPU kernels): plain floats, within a few eps of the closed
+    forms, and expm agrees with scipy.linalg.expm to a few eps (normwise) on the matrices foh builds."""
+    from scipy.linalg import expm as scipy_expm
+
+    from fmicpem.artefacts.base import expm, foh
+
+    tau, dt = 0.03, 0.01
+    phi, g1, g2 = foh([[-1 / tau]], [1 / tau], dt)
+    assert all(type(v) is float for v in (phi[0][0], g1[0], g2[0]))
+    e = math.exp(-dt / tau)
+    assert abs(phi[0][0] - e) <= 4 * math.ulp(e) and abs(g1[0] + math.expm1(-dt / tau)) <= 4 * math.ulp(g1[0])
+    assert abs(g2[0] - (1 - tau / dt * g1[0])) <= 1e-15
+    for x in (1e-9, 1e-4, 0.05, 1.0):
+        (ex, f), _ = expm([[-x, 1.0], [0.0, 0.0]])
+        assert abs(ex - math.exp(-x)) <= 4 * math.ulp(ex) and abs(x * f + math.expm1(-x)) <= 4 * math.ulp(x * f)
+    for wn, zeta, step in ((30.0, 0.4, 1e-3), (300.0, 1.0, 1e-2), (5000.0, 0.7, 1e-3), (0.3, 0.0, 1e-2)):
+        a = [[0.0, wn * step, 0.0, 0.0], [-wn * step, -2 * zeta * wn * step, wn * step, 0.0],
+             [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0]]
+        ours, ref = np.array(expm(a)), scipy_expm(np.array(a))
+        assert np.max(np.abs(ours - ref)) <= 16 * np.finfo(float).eps * np.max(np.abs(ref)), (wn, zeta, step)
+
+
+@pytest.mark.skipif(platform.machine().lower() not in ("x86_64", "amd64"), reason="OpenBLAS x86-64 kernel names")
+def test_outputs_do_not_depend_on_the_openblas_kernel():
+    """A fresh interpreter forced onto OpenBLAS's oldest x86-64 kernel (Prescott: SSE3, no FMA) computes the same
+    bytes as this one (whatever kernel this CPU selects: Haswell, SkylakeX, ...). The chain is MIXED without
+    its final quantisation, which would hide differences in the last bits."""
+    code = (
+        "import numpy as np, sys; sys.path.insert(0, sys.argv[1]); from tests.test_artefacts import run, MIXED, "
+        "MIXED_INPUT; sys.stdout.write(run(MIXED[:-1], MIXED_INPUT, 0.01, seed=5)[0].tobytes().hex())"
+    )
+    assert MIXED[-1].kind == "quantisation"
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ, OPENBLAS_CORETYPE="Prescott")
+    out = subprocess.run([sys.executable, "-c", code, root], capture_output=True, text=True, env=env, check=True)
+    assert out.stdout == run(MIXED[:-1], MIXED_INPUT, 0.01, seed=5)[0].tobytes().hex()
 
 
 # ---------------------------------------------------------------------------------------- master protocol

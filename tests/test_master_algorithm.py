@@ -45,19 +45,20 @@ def _noisy() -> System:
                                [ArtefactSpec("signal_loss", {"probability": 0.05, "rate": 20.0})]))
 
 
-# SHA-256 (first 32 hex digits) of the columns below, produced by the master before its optimisation (commit
-# fb9fdb3) for T = 2 s, dt = 1 ms, order Sigma2, Sigma1. The rewritten loop must reproduce them bitwise. With
-# artefacts there are two accepted digests: the delay block interpolates with np.dot, i.e. through OpenBLAS,
-# whose kernel depends on the CPU (the AVX-512 "SkylakeX" kernel rounds differently from Haswell/Prescott);
-# the master's own arithmetic does not use BLAS.
+# SHA-256 (first 32 hex digits) of the columns below for T = 2 s, dt = 1 ms, order Sigma2, Sigma1: exactly one
+# accepted digest per configuration, the same on every CPU. Without artefacts ("emulated", "jacobi_emulated",
+# "capped", "sine") they are those of the master before its optimisation (commit fb9fdb3): the rewritten loop
+# must reproduce them bitwise. With artefacts they were regenerated after two changes to fmicpem.artefacts:
+# (1) the delay interpolation and the dynamic blocks no longer use np.dot / @ (OpenBLAS, whose AVX-512
+# "SkylakeX" kernel rounded differently from Haswell/Prescott, so two digests had to be accepted) but plain
+# float arithmetic in a fixed order; "artefacts" and "jacobi" keep the former Haswell/Prescott digest, which
+# was that plain arithmetic. (2) Signal-loss durations are drawn from their own stream, so that events do not
+# depend on the run length; this changed the realisation, hence the "noisy" digest.
 REGRESSION = {
     "emulated": (lambda: oscillators(), {}, np.ones_like, {"df9e5786f5ebb1a634c9e221998540ef"}),
-    "artefacts": (lambda: oscillators(THETA), {}, np.ones_like,
-                  {"731279eb3af21f71fddee0ce495ca0d7", "5169aa90801c9b25907b3f7922a54785"}),
-    "noisy": (_noisy, {"seed": 7}, np.ones_like,
-              {"c85e676bd9bbe0affb62837161b9273f", "355dbc3cf57a94735d8be029cd63b29b"}),
-    "jacobi": (lambda: oscillators(THETA), {"method": "jacobi"}, np.ones_like,
-               {"731279eb3af21f71fddee0ce495ca0d7", "5169aa90801c9b25907b3f7922a54785"}),
+    "artefacts": (lambda: oscillators(THETA), {}, np.ones_like, {"5169aa90801c9b25907b3f7922a54785"}),
+    "noisy": (_noisy, {"seed": 7}, np.ones_like, {"ef50fe80cb298736f7812789e8c2efb6"}),
+    "jacobi": (lambda: oscillators(THETA), {"method": "jacobi"}, np.ones_like, {"5169aa90801c9b25907b3f7922a54785"}),
     "jacobi_emulated": (lambda: oscillators(), {"method": "jacobi"}, np.cos, {"ec6385014da7d3693a44636274dad206"}),
     "capped": (lambda: oscillators(), {"max_iterations": 2}, np.sin, {"79ff30b37f8883da24caa8feda3206d7"}),
     "sine": (lambda: oscillators(), {"order": ["Sigma1", "Sigma2"]}, lambda t: np.sin(3 * t),

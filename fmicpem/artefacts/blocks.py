@@ -3,7 +3,7 @@
 Parameters are validated when a block is made (names, finiteness, ranges) and, for the per-component ones
 (:data:`~fmicpem.artefacts.spec.PER_COMPONENT`), against the signal width when a run is allocated. See
 :mod:`fmicpem.artefacts.base` for the conventions shared by all blocks (grid, linear inter-sample behaviour,
-state handling).
+state handling, how random realisations are drawn, why there is no BLAS or libm in the computed values).
 """
 
 from __future__ import annotations
@@ -11,10 +11,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.linalg import expm
-from scipy.signal import lfilter
 
-from .base import SNAP, AdditiveBlock, Block, LinearBlock, ResampleBlock, fit, require, show
+from .base import SNAP, AdditiveBlock, Block, LinearBlock, ResampleBlock, expm, fit, foh, require, show, stream
 from .spec import PARAMETERS, PER_COMPONENT, ArtefactError, ArtefactSpec
 
 
@@ -26,7 +24,7 @@ class Gain(Block):
     def __init__(self, factor: np.ndarray) -> None:
         self._factor = factor
 
-    def allocate(self, dt: float, n_steps: int, width: int, rng: np.random.Generator) -> None:
+    def allocate(self, dt: float, n_steps: int, width: int, seed: np.random.SeedSequence) -> None:
         fit(self.kind, "factor", self._factor, width)
 
     def step(self, k: int, x: np.ndarray) -> np.ndarray:
@@ -41,7 +39,7 @@ class Bias(Block):
     def __init__(self, value: np.ndarray) -> None:
         self._value = value
 
-    def allocate(self, dt: float, n_steps: int, width: int, rng: np.random.Generator) -> None:
+    def allocate(self, dt: float, n_steps: int, width: int, seed: np.random.SeedSequence) -> None:
         fit(self.kind, "value", self._value, width)
 
     def step(self, k: int, x: np.ndarray) -> np.ndarray:
@@ -51,7 +49,8 @@ class Bias(Block):
 class Noise(AdditiveBlock):
     """``noise``: ``y_k = x_k + sqrt(variance) n_k``, ``n_k ~ N(0, 1)`` independent per step and per component.
 
-    One draw per synchronisation step (also at k = 0); variance in signal units squared, >= 0.
+    One draw per synchronisation step (also at k = 0); variance in signal units squared, >= 0. The draws are
+    one stream, row k (step k, components in order) after row k - 1, so they do not depend on n_steps.
     """
 
     kind = "noise"
@@ -60,8 +59,8 @@ class Noise(AdditiveBlock):
         require(np.all(variance >= 0), self.kind, "variance", ">= 0", variance)
         self._std = np.sqrt(variance)
 
-    def draw(self, dt: float, n_steps: int, width: int, rng: np.random.Generator) -> np.ndarray:
-        return fit(self.kind, "variance", self._std, width) * rng.standard_normal((n_steps + 1, width))
+    def draw(self, dt: float, n_steps: int, width: int, seed: np.random.SeedSequence) -> np.ndarray:
+        return fit(self.kind, "variance", self._std, width) * stream(seed).standard_normal((n_steps + 1, width))
 
 
 class Drift(AdditiveBlock):
@@ -69,7 +68,10 @@ class Drift(AdditiveBlock):
 
     ``d' = -rate d + white noise``, rate [1/s] >= 0, stationary standard deviation std [signal units] >= 0,
     sampled exactly: ``d_0 ~ N(0, std^2)``, ``d_{k+1} = e^{-rate dt} d_k + std sqrt(1 - e^{-2 rate dt}) n_k``.
-    Independent per component; rate = 0 gives a constant random offset.
+    Independent per component; rate = 0 gives a constant random offset. The normals ``n_k`` are one stream as
+    for ``noise`` and the recursion is causal, so ``d_k`` does not depend on n_steps. ``e^{-rate dt}`` and
+    ``1 - e^{-2 rate dt}`` come from the pure-Python :func:`~fmicpem.artefacts.base.expm` (no libm), the
+    recursion is evaluated in this order in Python floats, and the result is ``std * d``.
     """
 
     kind = "drift"
@@ -80,11 +82,19 @@ class Drift(AdditiveBlock):
         self._rate = rate
         self._std = std
 
-    def draw(self, dt: float, n_steps: int, width: int, rng: np.random.Generator) -> np.ndarray:
-        w = rng.standard_normal((n_steps + 1, width))
-        w[1:] *= math.sqrt(-math.expm1(-2.0 * self._rate * dt))
-        d = lfilter([1.0], [1.0, -math.exp(-self._rate * dt)], w, axis=0)
-        return fit(self.kind, "std", self._std, width) * d
+    def draw(self, dt: float, n_steps: int, width: int, seed: np.random.SeedSequence) -> np.ndarray:
+        std = fit(self.kind, "std", self._std, width)
+        w = stream(seed).standard_normal((n_steps + 1, width))
+        x = self._rate * dt
+        (e, f), _ = expm([[-x, 1.0], [0.0, 0.0]])  # e = exp(-x), f = (1 - exp(-x)) / x
+        phi = e
+        w[1:] *= math.sqrt((x * f) * (1.0 + e))  # 1 - exp(-2x) = (1 - exp(-x)) (1 + exp(-x))
+        d = w.T.tolist()
+        for row in d:  # d_k = phi d_{k-1} + w_k, per component
+            prev = row[0]
+            for k in range(1, n_steps + 1):
+                prev = row[k] = phi * prev + row[k]
+        return std * np.ascontiguousarray(np.array(d).T)
 
 
 class Delay(ResampleBlock):
@@ -100,7 +110,7 @@ class Delay(ResampleBlock):
         require(duration >= 0, self.kind, "duration", ">= 0", duration)
         self._duration = duration
 
-    def positions(self, dt: float, n_steps: int, rng: np.random.Generator) -> np.ndarray:
+    def positions(self, dt: float, n_steps: int, seed: np.random.SeedSequence) -> np.ndarray:
         return np.arange(n_steps + 1) - self._duration / dt
 
 
@@ -117,7 +127,7 @@ class ZeroOrderHold(ResampleBlock):
         require(period > 0, self.kind, "period", "> 0", period)
         self._period = period
 
-    def positions(self, dt: float, n_steps: int, rng: np.random.Generator) -> np.ndarray:
+    def positions(self, dt: float, n_steps: int, seed: np.random.SeedSequence) -> np.ndarray:
         ratio = self._period / dt
         return np.floor((np.arange(n_steps + 1) + SNAP) / ratio) * ratio
 
@@ -132,6 +142,11 @@ class SignalLoss(ResampleBlock):
     one before the loss. A new loss may start at the first step after a loss ends; the output then stays
     frozen at the same value. All components of a vector signal share the events. :attr:`events` lists
     ``(start step, number of steps covered)`` for the current run (a loss is cut at the end of the run).
+
+    Random draws: step k has a start uniform, the k-th of the stream ``stream(seed, 0)``, and a duration, the
+    k-th exponential of the independent stream ``stream(seed, 1)`` (used only if a loss starts at k). The
+    events up to step k therefore do not depend on n_steps: a run is a prefix of any longer run with the
+    same seed (only the cut of a loss at the end of the shorter run differs).
     """
 
     kind = "signal_loss"
@@ -143,9 +158,10 @@ class SignalLoss(ResampleBlock):
         self._rate = rate
         self.events: tuple[tuple[int, int], ...] = ()
 
-    def positions(self, dt: float, n_steps: int, rng: np.random.Generator) -> np.ndarray:
-        start = rng.random(n_steps + 1) < self._probability
-        steps = np.clip(np.ceil(rng.exponential(1.0 / self._rate, n_steps + 1) / dt), 1, n_steps + 1).astype(int)
+    def positions(self, dt: float, n_steps: int, seed: np.random.SeedSequence) -> np.ndarray:
+        start = stream(seed, 0).random(n_steps + 1) < self._probability
+        durations = stream(seed, 1).exponential(1.0 / self._rate, n_steps + 1)
+        steps = np.clip(np.ceil(durations / dt), 1, n_steps + 1).astype(int)
         source = np.arange(n_steps + 1)
         events = []
         free = 1  # first step at which a loss may start
@@ -167,7 +183,7 @@ class Quantisation(Block):
         require(np.all(resolution > 0), self.kind, "resolution", "> 0", resolution)
         self._q = resolution
 
-    def allocate(self, dt: float, n_steps: int, width: int, rng: np.random.Generator) -> None:
+    def allocate(self, dt: float, n_steps: int, width: int, seed: np.random.SeedSequence) -> None:
         fit(self.kind, "resolution", self._q, width)
 
     def step(self, k: int, x: np.ndarray) -> np.ndarray:
@@ -187,7 +203,7 @@ class Saturation(Block):
         if np.any(self._lo > self._hi):
             raise ArtefactError(f"{self.kind}: lower must be <= upper, got lower={show(lower)}, upper={show(upper)}")
 
-    def allocate(self, dt: float, n_steps: int, width: int, rng: np.random.Generator) -> None:
+    def allocate(self, dt: float, n_steps: int, width: int, seed: np.random.SeedSequence) -> None:
         fit(self.kind, "lower", self._lo, width)
         fit(self.kind, "upper", self._hi, width)
 
@@ -199,7 +215,8 @@ class FirstOrder(LinearBlock):
     """``first_order``: ``G(s) = 1 / (time_constant s + 1)``, time_constant [s] >= 0 (0 is the identity).
 
     Ramp-invariant: ``y_{k+1} = e y_k + (1 - e) u_k + (1 - (tau/dt)(1 - e)) (u_{k+1} - u_k)``, ``e = exp(-dt/tau)``;
-    starts at rest in equilibrium with the first sample (``y_0 = x_0``); unit DC gain.
+    starts at rest in equilibrium with the first sample (``y_0 = x_0``); unit DC gain. The coefficients are
+    those of :func:`~fmicpem.artefacts.base.foh` (pure-Python matrix exponential, no libm).
     """
 
     kind = "first_order"
@@ -208,18 +225,21 @@ class FirstOrder(LinearBlock):
         require(time_constant >= 0, self.kind, "time_constant", ">= 0", time_constant)
         self._tau = time_constant
 
-    def discretise(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, np.ndarray]:
-        g1 = -math.expm1(-dt / self._tau) if self._tau > 0 else 1.0
-        g2 = 1.0 - self._tau / dt * g1
-        one = np.ones(1)
-        return np.array([[1.0 - g1]]), g1 * one, g2 * one, one, 0.0, one
+    def discretise(self, dt: float) -> tuple[list[list[float]], list[float], list[float], list[float], float,
+                                             list[float]]:
+        if self._tau > 0:
+            phi, g1, g2 = foh([[-1.0 / self._tau]], [1.0 / self._tau], dt)
+        else:  # the identity: xi = 0, y = u
+            phi, g1, g2 = [[0.0]], [1.0], [1.0]
+        return phi, g1, g2, [1.0], 0.0, [1.0]
 
 
 class SecondOrder(LinearBlock):
     """``second_order``: ``G(s) = wn^2 / (s^2 + 2 zeta wn s + wn^2)``, unit DC gain.
 
     natural_frequency wn [rad/s] > 0, damping_ratio zeta [-] >= 0. Exact ramp-invariant (first-order-hold)
-    discretisation computed once per run; starts at rest in equilibrium with the first sample.
+    discretisation computed once per run by :func:`~fmicpem.artefacts.base.foh` with the states ``(y, y'/wn)``
+    (well-scaled rows, for an accurate matrix exponential); starts at rest in equilibrium with the first sample.
     """
 
     kind = "second_order"
@@ -230,14 +250,11 @@ class SecondOrder(LinearBlock):
         self._wn = natural_frequency
         self._zeta = damping_ratio
 
-    def discretise(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, np.ndarray]:
+    def discretise(self, dt: float) -> tuple[list[list[float]], list[float], list[float], list[float], float,
+                                             list[float]]:
         wn = self._wn
-        e = np.zeros((4, 4))  # expm of [[A dt, B dt, 0], [0, 0, 1], [0, 0, 0]] gives Phi, G1, G2
-        e[:2, :2] = np.array([[0.0, 1.0], [-wn * wn, -2.0 * self._zeta * wn]]) * dt
-        e[1, 2] = wn * wn * dt
-        e[2, 3] = 1.0
-        ms = expm(e)
-        return ms[:2, :2], ms[:2, 2], ms[:2, 3], np.array([1.0, 0.0]), 0.0, np.array([1.0, 0.0])
+        phi, g1, g2 = foh([[0.0, wn], [-wn, -2.0 * self._zeta * wn]], [0.0, wn], dt)
+        return phi, g1, g2, [1.0, 0.0], 0.0, [1.0, 0.0]
 
 
 _KINDS: dict[str, type[Block]] = {

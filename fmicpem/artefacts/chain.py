@@ -33,8 +33,12 @@ class ArtefactChain:
     one, and stepping must not skip indices.
 
     Randomness: block i draws its whole realisation from ``SeedSequence(seed, spawn_key=(key, i))`` with
-    ``key = connection_key(connection)``, so outputs are bitwise reproducible for the same seed, connection,
-    chain and inputs, and independent of iterations and of the process that runs the chain.
+    ``key = connection_key(connection)`` (signal loss from its children ``(key, i, 0)`` and ``(key, i, 1)``), so
+    outputs are bitwise reproducible for the same seed, connection, chain and inputs, and independent of
+    iterations and of the process that runs the chain. Every random process is a stream consumed in step
+    order, so the realisation at step k does not depend on ``n_steps``: a run of n steps is a prefix of a run
+    of more steps with the same seed. No block uses BLAS or libm for the values it computes, so the outputs
+    are also the same on any CPU (see :mod:`fmicpem.artefacts.base`).
 
     A chain owns its blocks (they hold the run's arrays): do not share block objects between chains.
     """
@@ -66,8 +70,7 @@ class ArtefactChain:
         if operator.index(n_steps) < 0 or operator.index(seed) < 0:
             raise ArtefactError(f"artefact chain: n_steps and seed must be >= 0, got {n_steps!r} and {seed!r}")
         key = connection_key(connection)
-        self._rngs = [np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(key, i)))
-                      for i in range(len(self._blocks))]
+        self._seeds = [np.random.SeedSequence(seed, spawn_key=(key, i)) for i in range(len(self._blocks))]
         self._dt = float(dt)
         self._n = operator.index(n_steps)
         self._k = -1
@@ -78,8 +81,8 @@ class ArtefactChain:
     def _allocate(self, shape: tuple[int, ...]) -> None:
         if len(shape) != 1 or shape[0] < 1:
             raise ArtefactError(f"artefact chain: signals must have shape (m,) with m >= 1, got {shape}")
-        for block, rng in zip(self._blocks, self._rngs):
-            block.allocate(self._dt, self._n, shape[0], rng)
+        for block, seq in zip(self._blocks, self._seeds):
+            block.allocate(self._dt, self._n, shape[0], seq)
         self._shape = shape
 
     def _check(self, k: int, x: np.ndarray) -> None:

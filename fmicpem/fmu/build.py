@@ -25,7 +25,9 @@ from fmicpem.fmu.modeldesc import ModelSpec, model_description, read_spec, vars_
 
 SOURCE_ROOT = Path(os.environ.get("FMICPEM_FMU_SOURCES", Path(__file__).resolve().parents[2] / "fmus"))
 MODELS = {"Oscillator": "oscillator", "CableSegment": "cable"}
-CFLAGS = ["-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror=implicit-function-declaration"]
+# -ffp-contract=off: no fused multiply-add, so results do not depend on the compiler (clang fuses by default)
+CFLAGS = ["-std=c99", "-O2", "-ffp-contract=off", "-fPIC", "-shared", "-Wall", "-Wextra",
+          "-Werror=implicit-function-declaration"]
 
 
 class BuildError(RuntimeError):
