@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 from fmicpem.cli.fidelity import default_out
+from fmicpem.cli.options import parse_floats
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -27,10 +28,7 @@ def run(args: argparse.Namespace) -> int:
     surrogates = load_surrogates(args.out or default_out(args.study))
     if surrogates["pck"] is None:
         raise ValueError("the analysis has no PC-Kriging (it ran with --budget 0): rerun with a budget")
-    try:
-        theta = np.array([float(v) for v in args.theta.split(",")])
-    except ValueError:
-        raise ValueError(f"--theta '{args.theta}' is not comma-separated numbers") from None
+    theta = np.array(parse_floats(args.theta))
     names = surrogates["names"]
     if theta.shape != (len(names),):
         raise ValueError(f"--theta needs {len(names)} values ({', '.join(names)}), got {len(theta)}")

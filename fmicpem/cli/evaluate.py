@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from fmicpem.cli.options import ProgressLine, add_quiet
+from fmicpem.cli.options import ProgressLine, add_quiet, parse_floats
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -35,10 +35,7 @@ def run(args: argparse.Namespace) -> int:
     if args.theta.strip() == "nominal":
         theta = study.nominal
     else:
-        try:
-            theta = [float(v) for v in args.theta.split(",")]
-        except ValueError:
-            raise ValueError(f"--theta '{args.theta}' is not comma-separated numbers") from None
+        theta = parse_floats(args.theta)
     theta = study.values(theta)
     progress = ProgressLine(args.quiet)
     try:

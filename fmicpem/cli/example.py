@@ -6,6 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
+from fmicpem.cli.options import parse_floats
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("example", help="run the bundled coupled-oscillator example (thesis Sec. 3.3)",
@@ -24,7 +26,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from fmicpem.examples.oscillators import run_example
 
-    theta = [float(v) for v in args.theta.split(",")]
+    theta = parse_floats(args.theta)
     if len(theta) != 4:
         raise ValueError(f"--theta needs 4 comma-separated values, got {args.theta!r}")
     summary = run_example(args.out, args.stop_time, theta)

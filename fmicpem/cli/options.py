@@ -77,3 +77,11 @@ def read_system(path: Path) -> System:
         raise ValueError(f"{path}: expected a system file (.ssd or .ssp)")
     build_all()
     return read_ssd(path)
+
+
+def parse_floats(text: str, option: str = "--theta") -> list[float]:
+    """``"1,2.5e-3"`` -> ``[1.0, 0.0025]``; ValueError naming the option otherwise."""
+    try:
+        return [float(v) for v in text.split(",")]
+    except ValueError:
+        raise ValueError(f"{option} '{text}' is not comma-separated numbers") from None
