@@ -31,6 +31,7 @@ import numpy as np
 
 from fmicpem.artefacts import ArtefactChain
 from fmicpem.fmu.instance import FMUError, FMUInstance
+from fmicpem.master.acceleration import Relaxation
 from fmicpem.master.observer import Recorder
 from fmicpem.master.result import CoSimulationResult
 from fmicpem.master.slave import Slave
@@ -151,33 +152,6 @@ class CoSimulation:
         return recorder.result(self.settings.dt, status, message, notes, time.perf_counter() - started)
 
 
-class Relaxation:
-    """Under-relaxation of the iterates between passes, fixed or adapted by Aitken's Delta^2 rule.
-
-    The residual r_k = (u_out - u_in) / abs_tol is dimensionless, so forces and velocities weigh alike;
-    omega_k = -omega_{k-1} r_{k-1}.(r_k - r_{k-1}) / |r_k - r_{k-1}|^2, kept within [0.01, 1].
-    """
-
-    def __init__(self, omega: float, aitken: bool, abs_tol: list[float]):
-        self.omega0, self.aitken = omega, aitken
-        self.scale = np.array([1.0 / a if a > 0 else 1.0 for a in abs_tol])
-        self.omega, self.last = omega, None
-
-    def update(self, k: int, u_out: list[float], u_in: list[float]) -> None:
-        """Replace ``u_out`` (pass k's outputs) by the relaxed iterate for the next pass."""
-        out, inp = np.asarray(u_out), np.asarray(u_in)
-        r = (out - inp) * self.scale
-        if k == 0 or not self.aitken:
-            self.omega = self.omega0
-        elif self.last is not None:
-            dr = r - self.last
-            denominator = float(dr @ dr)
-            if denominator > 0:
-                self.omega = min(1.0, max(0.01, -self.omega * float(self.last @ dr) / denominator))
-        self.last = r
-        u_out[:] = (inp + self.omega * (out - inp)).tolist()
-
-
 class _Stop(Exception):
     """Ends a run early with a status ("unstable" or "failed") and a one-line message."""
 
@@ -236,8 +210,14 @@ class _Loop:
             self.nodes.append(_Node(sl, inputs, direct, groups.get(name, []), exc, self.dt))
         tolerances = [system.tolerances(c.name) for c in system.connections]
         self.abs_tol, self.rel_tol = [a for a, _ in tolerances], [r for _, r in tolerances]
-        self.relax = (Relaxation(s.relaxation, s.aitken, self.abs_tol)
-                      if s.relaxation < 1 or s.aitken else None)
+        # the iteration variables: connections read before they are produced in a pass (all for Jacobi)
+        position = {name: p for p, name in enumerate(w.order)}
+        unknowns = [i for i, ((src, _), (dst, _)) in enumerate(zip(w.sources, w.targets))
+                    if s.method == "jacobi" or position[dst] <= position[src]]
+        if s.relaxation < 1 or s.aitken:
+            self.relax = Relaxation(s.relaxation, s.aitken, self.abs_tol, unknowns)
+        else:
+            self.relax = None
         self.u_now, self.u_next, self.previous = [0.0] * n_conn, [0.0] * n_conn, [0.0] * n_conn
         self.u_before = [0.0] * n_conn  # u(t_n-1), for the extrapolated first iterate
         recorder.bind({n: sl.outputs for n, sl in self.slaves.items()}, self.u_now)
@@ -355,6 +335,8 @@ class _Loop:
         self.u_before[:] = u_now
         jacobi = s.method == "jacobi"
         worst, converged = 0.0, False
+        if self.relax is not None:
+            self.relax.start_step()
         for k in range(passes):
             if k:
                 for chain, state in zip(self.chains, chain_states):
@@ -376,6 +358,8 @@ class _Loop:
                 self.relax.update(k, u_next, previous)
             previous[:] = u_next
         u_now[:] = u_next
+        if self.relax is not None:
+            self.relax.end_step()
         return k + 1, worst, converged or not iterative
 
     def _record(self, n: int, passes: int, residual: float, converged: bool) -> None:
