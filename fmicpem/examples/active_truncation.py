@@ -9,20 +9,35 @@ Sigma_2 is solved first from the truncation point of the full line's static shap
 force is Sigma_2's static force on its support, so both start in equilibrium. Each segment has 80 elements and
 the coupling tolerances of thesis Sec. 4.2.3 (eps_v = 1e-6 m/s, eps_f = 0.1 N).
 
+The artefacts of thesis Fig. 5.1 / Table 5.1 sit on the coupling as two chains with identity parameters (a
+study sets them through theta): ``sensor`` on the measured force (fx, fz): gain, bias and noise (one value per
+component), then one delay and one signal loss shared by both components; ``actuator`` on the actuated
+velocity (vx, vz): one shared delay and signal loss.
+
 ``python -m fmicpem.examples.active_truncation models/active_truncation`` writes the ``.ssd`` files shipped in
-``models/active_truncation`` (FMU sources relative to that folder).
+``models/active_truncation`` (FMU sources relative to that folder); with ``--figure PNG [--seed N]`` it instead
+runs the signal-loss case of thesis Sec. 4.3.2 (:func:`signal_loss_theta`) at alpha = 0.8 and plots it like
+the thesis's Fig. 4.10, with ``--readings SEEDS`` it tabulates that case under every reading of the thesis's
+signal-loss parameters (:data:`READINGS`, seeds 0..SEEDS-1, 2 processes); see docs/active_truncation.md.
 """
 
 from __future__ import annotations
 
+import argparse
 import math
-import sys
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
+from fmicpem.artefacts import ArtefactSpec
 from fmicpem.fmu import fmu_path
 from fmicpem.fmu.instance import FMUInstance
+from fmicpem.master import CoSimulationResult
+from fmicpem.scaling import to_full
+from fmicpem.study import Study, load_study
 from fmicpem.substructures import analyse_cable
 from fmicpem.system.model import Component, System
 
@@ -33,6 +48,20 @@ ELEMENTS = 80
 EPS_V, EPS_F = 1e-6, 0.1
 FORCE = ("fx", "fz")
 VELOCITY = ("vx", "vz")
+SHARED = [ArtefactSpec("delay", {"duration": 0.0}), ArtefactSpec("signal_loss", {"probability": 0.0, "rate": 1.0})]
+LAMBDA = 1 / 60  # Froude scale of the case study (Sec. 4.1.3)
+# Readings of a thesis signal-loss pair (p, r) = (probability of occurrence, duration parameter) as the
+# artefact's (probability per synchronisation step, rate [1/s]) for a step dt [s]; docs/active_truncation.md.
+READINGS: dict[str, Callable[[float, float, float], tuple[float, float]]] = {
+    "per step": lambda p, r, dt: (p, r / dt),  # p and r per synchronisation step (the study files' reading)
+    "literal": lambda p, r, dt: (p, r),  # p per step, r in 1/s (Table 5.1's units taken at face value)
+    "mean duration": lambda p, r, dt: (p, 1 / r),  # p per step, r the mean duration [s]
+    "per second": lambda p, r, dt: (p * dt, r),  # p per second, r in 1/s
+    "model-scale rate": lambda p, r, dt: (p, to_full(r, "rate", LAMBDA)),  # r in 1/s at model scale
+    "per second, mean duration": lambda p, r, dt: (p * dt, 1 / r),
+}
+SENSOR = [ArtefactSpec("gain", {"factor": [1.0, 1.0]}), ArtefactSpec("bias", {"value": [0.0, 0.0]}),
+          ArtefactSpec("noise", {"variance": [0.0, 0.0]}), *SHARED]
 
 
 def truncation_point(alpha: float, elements: int = 400) -> tuple[float, np.ndarray]:
@@ -60,7 +89,7 @@ def segment_parameters(alpha: float, elements: int = ELEMENTS) -> tuple[dict, di
 
 
 def truncated_system(alpha: float, fmu: str, elements: int = ELEMENTS) -> System:
-    """Sigma_1 + Sigma_2 coupled at the truncation point, with the power bond of the interface."""
+    """Sigma_1 + Sigma_2 coupled at the truncation point: identity artefact chains, the interface's power bond."""
     lower, upper = segment_parameters(alpha, elements)
     system = System(f"active_truncation_alpha_{alpha}", [Component("Sigma1", fmu, lower), Component("Sigma2", fmu, upper)],
                     abs_tol=EPS_F, rel_tol=0.0)
@@ -68,8 +97,11 @@ def truncated_system(alpha: float, fmu: str, elements: int = ELEMENTS) -> System
         system.connect(f"Sigma2.{f}_bottom", f"Sigma1.{f}_top", abs_tol=EPS_F)
     for v in VELOCITY:
         system.connect(f"Sigma1.{v}_top", f"Sigma2.{v}_bottom", abs_tol=EPS_V)
-    system.add_bond("truncation_point", [f"Sigma2.{f}_bottom->Sigma1.{f}_top" for f in FORCE],
-                    [f"Sigma1.{v}_top->Sigma2.{v}_bottom" for v in VELOCITY])
+    forces = [f"Sigma2.{f}_bottom->Sigma1.{f}_top" for f in FORCE]
+    velocities = [f"Sigma1.{v}_top->Sigma2.{v}_bottom" for v in VELOCITY]
+    system.add_chain("sensor", forces, SENSOR)
+    system.add_chain("actuator", velocities, SHARED)
+    system.add_bond("truncation_point", forces, velocities)
     return system
 
 
@@ -92,6 +124,115 @@ def write_models(folder: Path) -> list[Path]:
     return written + [path]
 
 
+def study_path(alpha: float) -> Path:
+    """The shipped study file of truncation ratio ``alpha`` (Table 5.1 artefacts, docs/active_truncation.md)."""
+    return Path(__file__).resolve().parents[2] / "models" / "active_truncation" / f"study_alpha_{alpha}.toml"
+
+
+def signal_loss_theta(study: Study, reading: str = "per step", probability: float = 0.01,
+                      parameter: float = 0.1) -> dict[str, float]:
+    """theta of thesis Sec. 4.3.2: only signal loss, (probability, duration parameter) = (1 %, 0.1) on both
+    chains, converted to the artefact's units by ``READINGS[reading]`` (default: the reading the study files use)."""
+    theta = dict(zip(study.names, study.nominal))
+    p, rate = READINGS[reading](probability, parameter, study.settings.dt)
+    theta.update(loss_probability_f=p, loss_rate_f=rate, loss_probability_v=p, loss_rate_v=rate)
+    return theta
+
+
+@lru_cache(maxsize=None)
+def _study(alpha: float) -> tuple[Study, CoSimulationResult]:
+    study = load_study(study_path(alpha))
+    return study, study.emulated_result()
+
+
+def _signal_loss_run(alpha: float, reading: str, seed: int) -> tuple[CoSimulationResult, dict[str, float]]:
+    study, emulated = _study(alpha)
+    run = study.with_settings(seed=seed).run(signal_loss_theta(study, reading))
+    return run, {name: indicator.evaluate(run, emulated).value for name, indicator in study.indicators.items()}
+
+
+def signal_loss_case(alpha: float, reading: str, seed: int) -> dict[str, float]:
+    """The indicators of :func:`signal_loss_theta` under ``reading`` for one seed of the loss realisations."""
+    return _signal_loss_run(alpha, reading, seed)[1]
+
+
+def readings_table(seeds: int, alpha: float = 0.8, workers: int = 2) -> str:
+    """Markdown table: mean and standard deviation over seeds 0..seeds-1 of phi_1..phi_3 per reading."""
+    cases = [(reading, seed) for reading in READINGS for seed in range(seeds)]
+    with ProcessPoolExecutor(workers) as pool:
+        values = list(pool.map(signal_loss_case, *zip(*[(alpha, r, s) for r, s in cases])))
+    lines = ["| reading | phi_1 | phi_2 | phi_3 |", "|---|---|---|---|"]
+    for reading in READINGS:
+        rows = [v for (r, _), v in zip(cases, values) if r == reading]
+        cells = [f"{np.mean(x):.2f} +- {np.std(x, ddof=1):.2f}" for x in zip(*[list(v.values()) for v in rows])]
+        lines.append(f"| {reading} | {' | '.join(cells)} |")
+    return "\n".join(lines)
+
+
+def _longest_freeze(received: np.ndarray, t: np.ndarray, after: float) -> tuple[float, float]:
+    """(start, end) [s] of the longest run of steps, at or after ``after``, where ``received`` did not change."""
+    frozen = np.r_[False, received[1:] == received[:-1]] & (t >= after)
+    edges = np.flatnonzero(np.diff(np.r_[0, frozen.astype(int), 0]))
+    starts, ends = edges[::2], edges[1::2]
+    longest = int(np.argmax(ends - starts))
+    return float(t[starts[longest] - 1]), float(t[ends[longest] - 1])
+
+
+def plot_signal_loss(run: CoSimulationResult, emulated: CoSimulationResult, phi: dict[str, float],
+                     path: Path, zoom: float = 4.0) -> Path:
+    """Fig. 4.10 layout, x components: emulated (black), physical Sigma_2 (red), numerical Sigma_1 (blue);
+    left the whole run, right ``zoom`` seconds around the longest force-sensor loss in the second half."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = run.time
+    start, end = _longest_freeze(run["Sigma1.fx_top"], t, t[-1] / 2)
+    window = (t >= start - zoom / 3) & (t <= start + 2 * zoom / 3)
+    rows = [("top force increment fx [kN]", 1e-3, [("Sigma2.fx_top", "r")], "Sigma2.fx_top"),
+            ("truncation point fx [kN]", 1e-3, [("Sigma2.fx_bottom", "r"), ("Sigma1.fx_top", "b")], "Sigma2.fx_bottom"),
+            ("truncation point vx [m/s]", 1.0, [("Sigma2.vx_bottom", "r"), ("Sigma1.vx_top", "b")], "Sigma1.vx_top"),
+            ("top velocity vx [m/s]", 1.0, [("Sigma2.vx_top", "r")], "Sigma2.vx_top"),
+            ("anchor force fx [kN]", 1e-3, [("Sigma1.fx_bottom", "b")], "Sigma1.fx_bottom")]
+    fig, axes = plt.subplots(len(rows), 2, figsize=(12, 11), sharex="col", gridspec_kw={"width_ratios": [2, 1]})
+    for (label, unit, series, reference), (left, right) in zip(rows, axes):
+        for ax, mask in ((left, slice(None)), (right, window)):
+            ax.plot(t[mask], unit * emulated[reference][mask], "k", lw=1.6, label="emulated")
+            for column, colour in series:
+                ax.plot(t[mask], unit * run[column][mask], colour, lw=0.9, label=column)
+            ax.grid(alpha=0.3)
+        right.axvspan(start, end, color="0.85", zorder=0)
+        left.set_ylabel(label)
+        right.legend(fontsize=7, loc="upper right")
+    axes[-1][0].set_xlabel("time [s]")
+    axes[-1][1].set_xlabel("time [s] (grey: force-sensor loss)")
+    fig.suptitle("Active truncation, alpha = 0.8, signal loss theta = (1 %, 0.1, 1 %, 0.1): "
+                 + ", ".join(f"{k} = {v:.2f}" for k, v in phi.items()))
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def signal_loss_figure(path: Path, seed: int = 0) -> dict[str, float]:
+    """Run :func:`signal_loss_theta` at alpha = 0.8 with ``seed``, write the figure, return the indicators."""
+    run, phi = _signal_loss_run(0.8, "per step", seed)
+    plot_signal_loss(run, _study(0.8)[1], phi, path)
+    return phi
+
+
 if __name__ == "__main__":
-    for p in write_models(Path(sys.argv[1] if len(sys.argv) > 1 else "models/active_truncation")):
-        print(p)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("folder", nargs="?", type=Path, default=Path("models/active_truncation"))
+    parser.add_argument("--figure", type=Path, metavar="PNG", help="plot the signal-loss case instead")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the losses in the figure (default 0)")
+    parser.add_argument("--readings", type=int, metavar="SEEDS", help="tabulate the signal-loss readings instead")
+    args = parser.parse_args()
+    if args.figure:
+        print(signal_loss_figure(args.figure, args.seed))
+    elif args.readings:
+        print(readings_table(args.readings))
+    else:
+        for p in write_models(args.folder):
+            print(p)

@@ -9,7 +9,21 @@ sine       amplitude, frequency [Hz], phase [rad] (0),        offset + amplitude
            offset (0)                                        + phase)
 csv        file, column, time_column ("time")                linear interpolation of the file's column,
                                                              first/last value held outside its range
+chirp      amplitude, f1 [Hz], duration [s]; f0 [Hz] (0),    sum over the bands b (the second optional,
+           phase [rad] (0), angle [deg] (0), angle_rate      amplitude_2 = 0): amplitude_b
+           [deg/s] (0), axis ("none"); second band:          sin(psi_b(t) + phase_b) d_b(t), see below
+           amplitude_2 (0), f0_2, f1_2, phase_2, angle_2,
+           angle_rate_2 (all 0)
 =========  ================================================  ==========================================
+
+chirp: a linear frequency sweep, instantaneous frequency f_b(t) = f0_b + (f1_b - f0_b) t / duration for
+t <= duration and f1_b after, i.e. psi_b(t) = 2 pi (f0_b t + (f1_b - f0_b) t^2 / (2 duration)) up to
+t = duration; with f0 = 0 and phase = 0 it starts at 0 with zero slope. It is the force of a load whose
+direction, an angle from the vertical (+z) towards +x as the CableSegment's ``top_angle``, turns at a constant
+rate, angle_b(t) = angle_b + angle_rate_b t; ``axis`` picks the component: "x" (d = sin angle), "z"
+(d = cos angle) or "none" (d = 1, a scalar sweep, angles unused). The two bands share duration and axis; two
+entries (x and z) with the same parameters make one vector load, e.g. the characteristic load tau(t) of
+thesis Sec. 4.1.3 (low-frequency band along the static top direction, wave-frequency band turning).
 
 A ``file`` is relative to ``base_dir`` (the study file's folder). The text form ``KIND:key=value,...`` (e.g.
 ``step:value=1``, ``sine:amplitude=2,frequency=0.1``) is parsed by :func:`parse_excitation`.
@@ -29,8 +43,12 @@ KINDS: dict[str, tuple[tuple[str, ...], dict[str, float | str]]] = {
     "step": (("value",), {"time": 0.0, "initial": 0.0}),
     "sine": (("amplitude", "frequency"), {"phase": 0.0, "offset": 0.0}),
     "csv": (("file", "column"), {"time_column": "time"}),
+    "chirp": (("amplitude", "f1", "duration"),
+              {"f0": 0.0, "phase": 0.0, "angle": 0.0, "angle_rate": 0.0, "axis": "none", "amplitude_2": 0.0,
+               "f0_2": 0.0, "f1_2": 0.0, "phase_2": 0.0, "angle_2": 0.0, "angle_rate_2": 0.0}),
 }
-_TEXT = ("file", "column", "time_column")
+_TEXT = ("file", "column", "time_column", "axis")
+AXES = ("none", "x", "z")
 
 
 @dataclass(frozen=True)
@@ -49,7 +67,24 @@ class Excitation:
             return np.where(t >= p["time"], p["value"], p["initial"])
         if self.kind == "sine":
             return p["offset"] + p["amplitude"] * np.sin(2 * np.pi * p["frequency"] * t + p["phase"])
+        if self.kind == "chirp":
+            return sum(p["amplitude" + b] * np.sin(sweep_phase(t, p["f0" + b], p["f1" + b], p["duration"])
+                                                   + p["phase" + b])
+                       * _direction(p["axis"], p["angle" + b] + p["angle_rate" + b] * t) for b in ("", "_2"))
         return np.interp(t, *self.samples)
+
+
+def sweep_phase(t: np.ndarray, f0: float, f1: float, duration: float) -> np.ndarray:
+    """Phase [rad] of a linear sweep from f0 to f1 [Hz] over [0, duration] [s], continued at f1 afterwards."""
+    head = np.minimum(t, duration)
+    return 2 * np.pi * (f0 * head + (f1 - f0) * head ** 2 / (2 * duration) + f1 * np.maximum(t - duration, 0.0))
+
+
+def _direction(axis: str, angle: np.ndarray) -> np.ndarray | float:
+    """Component ``axis`` of the unit vector at ``angle`` [deg] from +z towards +x (1 for "none")."""
+    if axis == "none":
+        return 1.0
+    return np.sin(np.radians(angle)) if axis == "x" else np.cos(np.radians(angle))
 
 
 def make_excitation(kind: str, params: dict, base_dir: Path | str = ".") -> Excitation:
@@ -68,7 +103,19 @@ def make_excitation(kind: str, params: dict, base_dir: Path | str = ".") -> Exci
         if text != isinstance(value, str) or isinstance(value, bool):
             raise ValueError(f"{kind} excitation: {key} must be {'a string' if text else 'a number'}, got {value!r}")
     full = {k: v if k in _TEXT else float(v) for k, v in full.items()}
+    if kind == "chirp":
+        _check_chirp(full)
     return Excitation(kind, full, _samples(full, Path(base_dir)) if kind == "csv" else None)
+
+
+def _check_chirp(p: dict) -> None:
+    if p["axis"] not in AXES:
+        raise ValueError(f"chirp excitation: axis must be one of {', '.join(AXES)}, got {p['axis']!r}")
+    if not p["duration"] > 0:
+        raise ValueError(f"chirp excitation: duration must be > 0, got {p['duration']}")
+    negative = [k for k in ("f0", "f1", "f0_2", "f1_2") if p[k] < 0]
+    if negative:
+        raise ValueError(f"chirp excitation: {', '.join(negative)} must be >= 0")
 
 
 def _samples(p: dict, base_dir: Path) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,128 @@
+"""The active-truncation studies of models/active_truncation (thesis Ch. 5): excitation, Froude scaling, files."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fmicpem import scaling
+from fmicpem.examples.active_truncation import signal_loss_theta, study_path
+from fmicpem.study import load_study, make_excitation
+from fmicpem.study.fields import StudyError
+
+ROOT = Path(__file__).resolve().parents[1]
+ALPHAS = (0.8, 0.5, 0.2)
+LAMBDA = 1 / 60
+
+
+def _chirp(**params):
+    return make_excitation("chirp", params)
+
+
+def _crossing_frequencies(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(midpoints [s], frequencies [Hz]) of the half periods between successive zero crossings of ``y``; for a
+    linear sweep the mean frequency over a half period is the instantaneous frequency at its midpoint."""
+    s = np.flatnonzero(np.diff(np.sign(y)) != 0)
+    crossings = t[s] - y[s] * (t[s + 1] - t[s]) / (y[s + 1] - y[s])
+    return (crossings[1:] + crossings[:-1]) / 2, 0.5 / np.diff(crossings)
+
+
+def test_chirp_sweeps_linearly_from_f0_to_f1_then_stays():
+    """A scalar chirp has the amplitude given, starts at 0 with zero slope (f0 = 0), its instantaneous
+    frequency (from zero crossings) is f0 + (f1 - f0) t / duration, from f0 at the start to f1 at the end of
+    the sweep, and f1 after it."""
+    t = np.linspace(0.0, 300.0, 300001)
+    y = _chirp(amplitude=2.5e5, f1=0.2, duration=200.0)(t)
+    assert np.max(np.abs(y)) == pytest.approx(2.5e5, rel=1e-6)
+    assert y[0] == 0.0 and abs(y[10]) < 1e-6 * 2.5e5  # t = 10 ms: A pi f1 t^2 / T = 0.08 N
+    for f0 in (0.0, 0.05):
+        mid, f = _crossing_frequencies(t, _chirp(amplitude=1.0, f0=f0, f1=0.2, duration=200.0)(t))
+        expected = np.where(mid < 200.0, f0 + (0.2 - f0) * mid / 200.0, 0.2)
+        np.testing.assert_allclose(f, expected, rtol=2e-3)
+        assert mid[0] < 16.0 and mid[-1] > 295.0  # first half period: t = 0 to 31.6 s at f0 = 0
+
+
+def test_chirp_direction_is_fixed_or_turns_at_the_given_rate():
+    """x and z entries with the same parameters form a vector load: the low-frequency band stays along
+    ``angle`` from the vertical, the magnitude is |A sin psi|, and the second band's direction turns at
+    ``angle_rate_2`` (modulo 180 deg, a sweep changes sign)."""
+    t = np.linspace(0.0, 200.0, 20001)
+    band = {"amplitude": 1e6, "f1": 0.02, "duration": 200.0, "angle": 50.0}
+    fx, fz = (_chirp(axis=a, **band)(t) for a in ("x", "z"))
+    big = np.hypot(fx, fz) > 1e3
+    np.testing.assert_allclose(np.degrees(np.arctan2(fx, fz))[big] % 180, 50.0, atol=1e-9)
+    assert np.max(np.hypot(fx, fz)) == pytest.approx(1e6, rel=1e-6)
+    turning = {"amplitude": 0.0, "f1": 0.02, "duration": 200.0, "amplitude_2": 2.5e5, "f1_2": 0.2,
+               "angle_2": 50.0, "angle_rate_2": 1.8}
+    wx, wz = (_chirp(axis=a, **turning)(t) for a in ("x", "z"))
+    big = np.hypot(wx, wz) > 1e3
+    angle = np.degrees(np.arctan2(wx, wz))[big] % 180
+    np.testing.assert_allclose(np.cos(np.radians(2 * angle)), np.cos(np.radians(2 * (50.0 + 1.8 * t[big]))),
+                               atol=1e-9)
+    np.testing.assert_allclose(_chirp(axis="x", **band, **{k: v for k, v in turning.items() if k.endswith("_2")})(t),
+                               fx + wx, atol=1e-6)
+    with pytest.raises(ValueError, match="axis must be one of"):
+        _chirp(axis="y", **band)
+    with pytest.raises(ValueError, match="duration must be > 0"):
+        _chirp(amplitude=1.0, f1=0.1, duration=0.0)
+
+
+def test_froude_conversions_round_trip_and_match_the_thesis_example():
+    """lambda = 1/64 (thesis Sec. 4.1.3): 200 kN is 0.76 N and time runs 8 times faster at model scale;
+    Table 5.1's 0.05 lambda^-3 N is 10.8 kN at lambda = 1/60; every quantity converts back exactly."""
+    assert scaling.to_model(200e3, "force", 1 / 64) == pytest.approx(0.763, abs=5e-4)
+    assert scaling.factor("time", 1 / 64) == 0.125 and scaling.factor("frequency", 1 / 64) == 8.0
+    assert scaling.factor("velocity", 1 / 64) == 0.125 and scaling.factor("acceleration", 1 / 64) == 1.0
+    assert scaling.to_full(0.05, "force", LAMBDA) == pytest.approx(10800.0)
+    assert scaling.to_full(0.05 ** 2, "force_squared", LAMBDA) == pytest.approx(10800.0 ** 2)
+    for quantity in scaling.DIMENSIONS:
+        assert scaling.to_full(scaling.to_model(3.7, quantity, LAMBDA), quantity, LAMBDA) == pytest.approx(3.7)
+    assert scaling.factor("force", 0.5, density_ratio=1000 / 1025) == pytest.approx(0.125 * 1000 / 1025)
+    with pytest.raises(ValueError, match="unknown quantity"):
+        scaling.factor("charge", 0.5)
+    with pytest.raises(ValueError, match="scale lambda"):
+        scaling.factor("force", 60.0)
+
+
+def test_study_files_load_encode_table_5_1_and_differ_only_in_the_system():
+    """The three study files load, have the 12 parameters of Table 5.1 at full scale (biases and noise from
+    the model-scale 0.05 N and 0.025 N by Froude scaling, signal-loss rates per step / dt), three indicators,
+    and are the same text but for the system file."""
+    texts = {a: study_path(a).read_text() for a in ALPHAS}
+    for a in ALPHAS:
+        assert texts[a].replace(f'"alpha_{a}.ssd"', '"alpha_0.8.ssd"') == texts[0.8]
+    study = load_study(study_path(0.8))
+    assert len(study.theta) == 12 and list(study.indicators) == ["phi_1", "phi_2", "phi_3"]
+    dist = {p.name: p.distribution.params for p in study.theta}
+    bias, low = scaling.to_full(0.05, "force", LAMBDA), scaling.to_full(0.025, "force", LAMBDA)
+    assert dist["gain_fx"] == dist["gain_fz"] == {"mu": 1.0, "sigma": 0.015}
+    assert dist["bias_fx"] == pytest.approx({"mu": 0.0, "sigma": bias})
+    assert dist["noise_fz"] == pytest.approx({"a": low ** 2, "b": bias ** 2})
+    assert dist["delay_f"] == dist["delay_v"] == pytest.approx({"a": 0.0, "b": 5 * study.settings.dt})
+    assert dist["loss_probability_v"] == pytest.approx({"a": 0.01, "b": 0.10})
+    assert dist["loss_rate_f"] == pytest.approx({"a": 0.1 / study.settings.dt, "b": 0.5 / study.settings.dt})
+    assert (study.phi_adm, study.eps_adm, study.reliability_indicator) == (0.8, 1e-3, "phi_1")
+    assert study.analysis.sizes == [32, 64, 128, 256, 512] and study.analysis.batch_size == 16
+    assert study.settings.t_end == 200.0 and study.excitation["Sigma2.fx_top"].params["duration"] == 200.0
+    with pytest.raises(StudyError, match="theta needs 12"):
+        study.values([1.0])
+
+
+@pytest.mark.parametrize("alpha", [0.8, 0.2])
+def test_nominal_theta_reproduces_the_emulated_run(alpha):
+    """The identity chains at nominal theta change nothing: every indicator is flagged identical (2 s)."""
+    study = load_study(study_path(alpha)).with_settings(t_end=2.0)
+    values = study.evaluate(study.nominal)
+    assert all(v.flags == ("identical",) for v in values.values()), values
+
+
+def test_artefacts_give_finite_indicators_below_the_cap():
+    """Every Table 5.1 artefact active (a mid-range theta) over 5 s: the run converges and phi_1..phi_3 are
+    finite, below the cap, with no flag; the signal-loss case of Sec. 4.3.2 differs from the emulated run."""
+    study = load_study(study_path(0.8)).with_settings(t_end=5.0)
+    theta = {"gain_fx": 1.01, "gain_fz": 0.99, "bias_fx": 5e3, "bias_fz": -5e3, "noise_fx": 5e7, "noise_fz": 5e7,
+             "delay_f": 0.01, "loss_probability_f": 0.05, "loss_rate_f": 30.0, "delay_v": 0.005,
+             "loss_probability_v": 0.05, "loss_rate_v": 30.0}
+    for values in (study.evaluate(theta), study.evaluate(signal_loss_theta(study))):
+        for name, v in values.items():
+            assert np.isfinite(v.value) and -2.0 < v.value < 15.0 and v.flags == (), (name, v)
