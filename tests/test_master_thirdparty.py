@@ -6,7 +6,6 @@ compiler), so the tests need pythonfmu and cc and skip without them.
 
 from __future__ import annotations
 
-import os
 import shutil
 import subprocess
 import zipfile

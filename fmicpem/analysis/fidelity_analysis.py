@@ -24,6 +24,9 @@ from pathlib import Path
 import numpy as np
 
 from fmicpem.analysis.runs import open_study, prepare_reference, run_task
+from fmicpem.analysis.report import write_report
+from fmicpem.analysis.summary import summarise
+from fmicpem.analysis.values import indicator_values
 from fmicpem.execution import Store, make_tasks, record_series, run_batch
 from fmicpem.fidelity.indicators import PHI_MIN
 from fmicpem.study import Study
@@ -105,7 +108,7 @@ class FidelityAnalysis:
         self._say(f"Step 1: {len(design.x)} co-simulations (nested LHS {', '.join(map(str, design.sizes))})")
         rows = self._evaluate(study, store, task_fn, design.x)
         result = AnalysisResult({}, X=design.x, rows=rows, out=self.out)
-        Y = {name: _values(rows, name) for name in study.indicators}
+        Y = {name: indicator_values(rows, name) for name in study.indicators}
         self._say("Step 2: sparse PCE")
         fitter = SparsePCE(distribution, degrees=range(1, settings.max_degree + 1), q=settings.q)
         for name, y in Y.items():
@@ -137,12 +140,8 @@ class FidelityAnalysis:
         with open(self.out / SURROGATES, "wb") as f:
             pickle.dump({"names": study.names, "pce": result.pce,
                          "pck": result.akmcs.pck if result.akmcs else None, "phi_adm": study.phi_adm}, f)
-        from fmicpem.analysis.summary import summarise
-
         result.summary = summarise(study, result, design.sizes, series, budget)
         (self.out / "summary.json").write_text(json.dumps(result.summary, indent=2))
-        from fmicpem.analysis.report import write_report
-
         write_report(study, result, self.out)
         store.close()
         return result
@@ -150,18 +149,8 @@ class FidelityAnalysis:
     def _enrich(self, study: Study, store: Store, task_fn, result: AnalysisResult, X_new: np.ndarray) -> np.ndarray:  # noqa: ANN001
         rows = self._evaluate(study, store, task_fn, X_new)
         result.rows.extend(rows)
-        y = _values(rows, study.reliability_indicator)
+        y = indicator_values(rows, study.reliability_indicator)
         return np.where(np.isfinite(y), y, PHI_MIN)  # a failed run counts as unstable (conservative)
-
-
-def _values(rows: list[dict], name: str) -> np.ndarray:
-    """Indicator ``name`` of each stored run (NaN for failed runs)."""
-    out = []
-    for row in rows:
-        value = (row.get("indicators") or {}).get(name)
-        value = value.get("value") if isinstance(value, dict) else value
-        out.append(np.nan if value is None or row["status"] == "failed" else float(value))
-    return np.array(out)
 
 
 def load_surrogates(out: Path) -> dict:

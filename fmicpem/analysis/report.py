@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from fmicpem.study import Study
+from fmicpem.analysis.values import indicator_values
 
 
 def _plt():
@@ -134,12 +135,10 @@ def series(study: Study, out: Path, files: dict, path: Path) -> Path | None:
 
 def write_report(study: Study, result, out: Path) -> Path:  # noqa: ANN001
     """All figures and ``report.html`` in ``out``."""
-    from fmicpem.analysis.fidelity_analysis import _values
-
     figures = []
     n_design = result.summary["design_sizes"][-1]
     for name in study.indicators:
-        y = _values(result.rows[:n_design], name)
+        y = indicator_values(result.rows[:n_design], name)
         figures += [scatter(study, result.X[:n_design], y, name, out / f"scatter_{name}.png"),
                     distribution(y, name, out / f"distribution_{name}.png"),
                     sobol(study.names, result.convergence[name], name, out / f"sobol_{name}.png")]

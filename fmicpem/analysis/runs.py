@@ -56,7 +56,7 @@ def run_task(task: Task, study_path: str, stop_time: float | None, reference: st
     run = seeded.run(task.theta)
     indicators = seeded.assess(run)
     out = {"indicators": {name: value.as_dict() for name, value in indicators.items()},
-           "status": run.status if run.status != "ok" else "ok", "reason": run.message or None,
+           "status": run.status, "reason": run.message or None,
            "iterations": run_summary(run)["iterations"]}
     if task.series or run.status == "unstable":
         out["series"] = run.data.reset_index()
