@@ -22,7 +22,8 @@ def study(tmp_path_factory) -> Path:
     text = text.replace('system = "system.ssd"', f'system = "{system}"').replace("stop_time = 100.0", "stop_time = 4.0")
     head, _, _ = text.partition("[analysis]")
     text = head + ('[analysis]\ninitial_size = 12\ndoublings = 1\nbatch_size = 8\nbudget = 8\n'
-                   'maps = [["tau_s", "tau_a"]]\n')
+                   'maps = [["tau_s", "tau_a"]]\n\n[analysis.design]\ncontrolled = ["tau_s", "tau_a"]\n'
+                   'lower = [0.0, 0.0]\nupper = [0.02, 0.02]\ncost = [50.0, 50.0]\n')
     path = tmp_path_factory.mktemp("study") / "short.toml"
     path.write_text(text)
     return path
@@ -61,6 +62,20 @@ def test_fidelity_writes_summary_figures_and_report(analysis):
         assert (analysis / name).stat().st_size > 500, name
     rows = sqlite3.connect(analysis / "runs.sqlite").execute("select count(*) from runs").fetchone()[0]
     assert rows == summary["evaluations"]["total"]
+
+
+def test_optimal_design_respects_bounds_and_fidelity(analysis):
+    """Eq. 3.12 over the two delays (cost 50 per second of tightened delay, gains nominal): the optimum lies
+    in the box, is feasible (PC-Kriging mean >= phi_adm), its cost is 50 (0.02 - tau_s) + 50 (0.02 - tau_a)
+    and its objective w1 c - w2 phi_PCE with w1 = w2 = 1."""
+    design = json.loads((analysis / "summary.json").read_text())["design"]
+    assert design["feasible"] and design["phi_pck_mean"] >= 0.70
+    for name in ("tau_s", "tau_a"):
+        assert 0.0 <= design["theta"][name] <= 0.02
+    assert design["theta"]["alpha_s"] == 1.0 and design["theta"]["alpha_a"] == 1.0
+    tau_s, tau_a = design["theta"]["tau_s"], design["theta"]["tau_a"]
+    assert design["cost"] == pytest.approx(50 * (0.02 - tau_s) + 50 * (0.02 - tau_a), abs=1e-5)
+    assert design["objective"] == pytest.approx(design["cost"] - design["phi_pce"], abs=1e-5)
 
 
 def test_refuses_an_existing_analysis_without_resume(study, analysis):

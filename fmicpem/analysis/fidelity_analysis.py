@@ -30,7 +30,8 @@ from fmicpem.analysis.values import indicator_values
 from fmicpem.execution import Store, make_tasks, record_series, run_batch
 from fmicpem.fidelity.indicators import PHI_MIN
 from fmicpem.study import Study
-from fmicpem.uq import AKMCS, PCK, FidelityBounds, LimitState, SparsePCE, nested_lhs, pce_convergence, quantile_ranges
+from fmicpem.uq import (AKMCS, PCK, FidelityBounds, LimitState, SparsePCE, nested_lhs, optimal_design, pce_convergence,
+                        quantile_ranges)
 
 SURROGATES = "surrogates.pkl"
 Log = Callable[[str], None]
@@ -45,6 +46,7 @@ class AnalysisResult:
     convergence: dict = field(default_factory=dict)  # indicator -> PCEConvergence
     akmcs: object | None = None  # AKMCSResult
     bounds: object | None = None  # FidelityBounds
+    design: object | None = None  # OptimalDesign (thesis Eq. 3.12), if the study asks for it
     X: np.ndarray | None = None  # every co-simulated theta (design, then enrichment)
     rows: list = field(default_factory=list)  # stored runs, in X order
     out: Path | None = None
@@ -128,6 +130,13 @@ class FidelityAnalysis:
             ok = np.isfinite(y)
             result.akmcs = ak.run(design.x[ok], y[ok], evaluate)
             result.bounds = FidelityBounds(result.akmcs.pck, limit, study.nominal, quantile_ranges(distribution))
+            if settings.design is not None:
+                self._say("optimal control-system design (Eq. 3.12)")
+                d = settings.design
+                result.design = optimal_design(
+                    result.pce[study.reliability_indicator], result.akmcs.pck, limit, study.nominal,
+                    {study.names.index(n): (lo, hi) for n, lo, hi in zip(d.controlled, d.lower, d.upper)},
+                    d.cost_function(study.names, study.nominal), d.w1, d.w2, d.k_sigma, seed=study.settings.seed)
         result.X = self._X
         self._say("time series of the best, median and worst runs")
         try:

@@ -58,4 +58,9 @@ def summarise(study: Study, result, sizes, series: dict, budget: int) -> dict:  
         out["bounds"] = [{"theta": names[iv.index], "nominal": _round(float(study.nominal[iv.index])),
                           "admissible": [[_round(a), _round(b)] for a, b in iv.intervals]}
                          for iv in result.bounds.intervals()]
+    if result.design is not None:
+        d = result.design
+        out["design"] = {"theta": dict(zip(names, (_round(float(v)) for v in d.theta))), "objective": _round(d.objective),
+                         "cost": _round(d.cost), "phi_pce": _round(d.phi_pce), "phi_pck_mean": _round(d.phi_pck_mean),
+                         "phi_pck_std": _round(d.phi_pck_std), "feasible": d.feasible, "message": d.message}
     return out

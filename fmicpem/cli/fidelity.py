@@ -64,5 +64,7 @@ def run(args: argparse.Namespace) -> int:
                                 "total_order": v["total_order"]} for k, v in s["indicators"].items()}}
     if "reliability" in s:
         brief["reliability"] = {k: s["reliability"][k] for k in ("pf", "ci", "converged", "verdict")}
+    if "design" in s:
+        brief["design"] = s["design"]
     print(json.dumps(brief, indent=2))
     return 0

@@ -13,15 +13,48 @@
     maps = [["tau_s", "tau_a"]] # pairs of theta names for 2-D admissible maps (RQ3)
     timeout = 600.0            # seconds one co-simulation may take before it counts as failed
 
+    [analysis.design]          # optional: optimal control-system design (thesis Eq. 3.12) after Step 3
+    controlled = ["tau_s", "tau_a"]   # theta components the designer sets (the others stay nominal)
+    lower = [0.0, 0.0]         # their admissible range
+    upper = [0.02, 0.02]
+    cost = [50.0, 50.0]        # cost per unit of tightened tolerance: c = sum cost_i (T_i - |theta_i - nominal_i|),
+                               #   T_i the loosest tolerance max(|lower_i - nominal_i|, |upper_i - nominal_i|)
+    w1 = 1.0                   # weights of min w1 c(theta) - w2 phi_PCE(theta) s.t. phi_PCK(theta) >= phi_adm
+    w2 = 1.0
+    k_sigma = 0.0              # optional safety margin in PC-Kriging standard deviations
+
 Every key is optional; the values above (but ``maps`` and ``timeout``, which default to none) are the defaults
 except ``initial_size`` (32) and ``doublings`` (4), the thesis's 12-D design of Sec. 5.1.1.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from fmicpem.study.fields import Table
+
+
+@dataclass(frozen=True)
+class DesignSettings:
+    """The ``[analysis.design]`` table (see the module docstring)."""
+
+    controlled: tuple[str, ...]
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+    cost: tuple[float, ...]
+    w1: float = 1.0
+    w2: float = 1.0
+    k_sigma: float = 0.0
+
+    def cost_function(self, names: list[str], nominal) -> "Callable":  # noqa: ANN001
+        """c(theta) for theta in study order (linear in the tightening of each controlled tolerance)."""
+        index = [names.index(n) for n in self.controlled]
+        loosest = [max(abs(lo - nominal[i]), abs(hi - nominal[i])) for i, lo, hi in zip(index, self.lower, self.upper)]
+
+        def cost(theta) -> float:  # noqa: ANN001
+            return float(sum(c * (t - abs(theta[i] - nominal[i])) for i, c, t in zip(index, self.cost, loosest)))
+        return cost
 
 
 @dataclass(frozen=True)
@@ -39,6 +72,7 @@ class AnalysisSettings:
     max_population: int = 10_000_000
     maps: tuple[tuple[str, str], ...] = field(default_factory=tuple)
     timeout: float | None = None
+    design: DesignSettings | None = None
 
     @property
     def sizes(self) -> list[int]:
@@ -59,7 +93,8 @@ def read_analysis(table: Table, names: list[str]) -> AnalysisSettings:
         batch_size=table.get("batch_size", int, d.batch_size), budget=table.get("budget", int, d.budget),
         tolerance=table.get("tolerance", float, d.tolerance), cov_target=table.get("cov_target", float, d.cov_target),
         max_population=table.get("max_population", int, d.max_population),
-        maps=tuple(tuple(p) for p in maps), timeout=table.get("timeout", float, d.timeout))
+        maps=tuple(tuple(p) for p in maps), timeout=table.get("timeout", float, d.timeout),
+        design=_design(table.table("design"), names) if table.has("design") else None)
     checks = [("initial_size", settings.initial_size >= 4, ">= 4"), ("doublings", settings.doublings >= 0, ">= 0"),
               ("q", 0 < settings.q <= 1, "in (0, 1]"), ("max_degree", settings.max_degree >= 1, ">= 1"),
               ("batch_size", settings.batch_size is None or settings.batch_size >= 1, ">= 1"),
@@ -71,3 +106,20 @@ def read_analysis(table: Table, names: list[str]) -> AnalysisSettings:
             table.fail(key, f"must be {rule}, got {getattr(settings, key)}")
     table.finish()
     return settings
+
+
+def _design(table: Table, names: list[str]) -> DesignSettings:
+    controlled = table.get("controlled", list)
+    if not controlled or any(n not in names for n in controlled) or len(set(controlled)) != len(controlled):
+        table.fail("controlled", f"must list distinct theta names among {names}, got {controlled!r}")
+    columns = {key: table.get(key, list) for key in ("lower", "upper", "cost")}
+    for key, values in columns.items():
+        if len(values) != len(controlled) or not all(isinstance(v, (int, float)) for v in values):
+            table.fail(key, f"needs {len(controlled)} numbers (one per controlled theta), got {values!r}")
+    if any(lo >= hi for lo, hi in zip(columns["lower"], columns["upper"])):
+        table.fail("upper", "each upper bound must exceed its lower bound")
+    design = DesignSettings(tuple(controlled), *(tuple(float(v) for v in columns[k]) for k in ("lower", "upper", "cost")),
+                            w1=table.get("w1", float, 1.0), w2=table.get("w2", float, 1.0),
+                            k_sigma=table.get("k_sigma", float, 0.0))
+    table.finish()
+    return design
