@@ -57,6 +57,22 @@ def test_plain_gauss_seidel_stalls_and_relaxation_converges():
     assert relaxed["iterations"][1:].mean() < 8
 
 
+def test_broyden_newton_needs_fewer_passes_and_finds_the_same_fixed_point():
+    """Broyden-Newton on the Gauss-Seidel unknowns (the actuated velocities) converges at every step in at
+    most 5 passes (3 once its Jacobian has been learnt), fewer than Aitken on average, and gives the same
+    signals as Aitken within the coupling tolerances' effect."""
+    system = read_ssd(ROOT / "models" / "active_truncation" / "alpha_0.8.ssd")
+    aitken = _run(system, 0.5, True, True)
+    settings = MasterSettings(dt=0.01, t_end=3.0, record=RECORD, order=["Sigma2", "Sigma1"], max_iterations=40,
+                              relaxation=0.5, broyden=True, extrapolate=True)
+    newton = CoSimulation(system, settings, excitation={"Sigma2.fx_top": force}).run()
+    assert newton.status == "ok" and not newton.non_converged
+    assert newton["iterations"][1:].max() <= 5 and newton["iterations"][1:].mean() < 3.2
+    assert newton["iterations"][1:].mean() < aitken["iterations"][1:].mean()
+    for name in RECORD:
+        assert gamma_squared(newton[name] - newton[name][0], aitken[name] - aitken[name][0], newton.time) < 1e-8
+
+
 def test_truncated_emulated_system_reproduces_the_full_line():
     """Without artefacts, the two coupled segments (80 elements each) give the top velocity and the anchor
     force of one 160-element full line (same element length) to gamma^2 < 3e-4 (under 2 % RMS) over 6 s:

@@ -1,4 +1,4 @@
-"""Acceleration of the coupling iterations of a step: fixed under-relaxation or Aitken's adaptive relaxation.
+"""Acceleration of the coupling iterations of a step: under-relaxation (fixed or Aitken) or Broyden-Newton.
 
 The accelerator turns the outputs u_out of pass k (computed from the inputs u_in the FMUs were ramped to)
 into the inputs of pass k + 1; it does not change the fixed point u_out = u_in, only the path to it. It acts
@@ -46,3 +46,65 @@ class Relaxation:
 
     def end_step(self) -> None:
         pass
+
+
+class Broyden:
+    """Newton's method on the iteration variables with a Jacobian of the scaled residual r(u_in) kept up to
+    date by Broyden's ("good") rank-one secant update, J <- J + (dr - J du) du^T / du^T du, and carried over
+    from step to step (the coupling of two substructures changes little between steps). The first Jacobian is
+    -I / omega, so the very first update is a relaxation by ``omega``; u_in <- u_in - J^-1 r."""
+
+    def __init__(self, omega: float, abs_tol: list[float], unknowns: list[int]):
+        self.unknowns = unknowns
+        self.scale = [1.0 / abs_tol[i] if abs_tol[i] > 0 else 1.0 for i in unknowns]
+        n = len(unknowns)
+        self.J = [[(-1.0 / omega if i == j else 0.0) for j in range(n)] for i in range(n)]
+        self.last: tuple[list[float], list[float]] | None = None
+
+    def start_step(self) -> None:
+        self.last = None
+
+    def update(self, k: int, u_out: list[float], u_in: list[float]) -> None:
+        """Replace the unknowns of ``u_out`` (pass k's outputs) by the Newton iterate for the next pass."""
+        v = [u_in[c] * s for c, s in zip(self.unknowns, self.scale)]
+        r = [(u_out[c] - u_in[c]) * s for c, s in zip(self.unknowns, self.scale)]
+        if self.last is not None:
+            dv = [a - b for a, b in zip(v, self.last[0])]
+            dr = [a - b for a, b in zip(r, self.last[1])]
+            norm = _dot(dv, dv)
+            if norm > 1e-12:
+                defect = [d - _dot(row, dv) for d, row in zip(dr, self.J)]
+                for row, e in zip(self.J, defect):
+                    for j, x in enumerate(dv):
+                        row[j] += e * x / norm
+        self.last = (v, r)
+        step = _solve(self.J, [-x for x in r])
+        if step is None:  # singular Jacobian: fall back to a plain pass
+            return
+        for c, s, x, d in zip(self.unknowns, self.scale, v, step):
+            u_out[c] = (x + d) / s
+
+    def end_step(self) -> None:
+        pass
+
+
+def _solve(A: list[list[float]], b: list[float]) -> list[float] | None:
+    """x with A x = b by Gaussian elimination with partial pivoting (A is small); None if A is singular."""
+    n = len(b)
+    M = [list(row) + [rhs] for row, rhs in zip(A, b)]
+    for col in range(n):
+        pivot = max(range(col, n), key=lambda i: abs(M[i][col]))
+        if M[pivot][col] == 0.0:
+            return None
+        M[col], M[pivot] = M[pivot], M[col]
+        for i in range(col + 1, n):
+            f = M[i][col] / M[col][col]
+            for j in range(col, n + 1):
+                M[i][j] -= f * M[col][j]
+    x = [0.0] * n
+    for i in range(n - 1, -1, -1):
+        s = M[i][n]
+        for j in range(i + 1, n):
+            s -= M[i][j] * x[j]
+        x[i] = s / M[i][i]
+    return x

@@ -16,6 +16,7 @@ Example (thesis Sec. 3.3, see ``models/oscillator/study.toml``)::
     relaxation = 1.0                      # optional under-relaxation of the iterates (see MasterSettings)
     aitken = false                        # optional Aitken-adapted relaxation
     extrapolate = false                   # optional linear extrapolation of the first iterate
+    broyden = false                       # optional Broyden-Newton iterations (see MasterSettings)
 
     [[theta]]                             # one per artefact parameter, in theta order
     name = "alpha_s"
@@ -202,7 +203,7 @@ def _settings(table: Table, system: System, qois: dict[str, QoI], recorded: set[
         order=table.get("order", list, None), seed=table.get("seed", int, 0),
         record=[q.signal for q in qois.values() if q.signal not in recorded],
         relaxation=table.get("relaxation", float, 1.0), aitken=table.get("aitken", bool, False),
-        extrapolate=table.get("extrapolate", bool, False))
+        extrapolate=table.get("extrapolate", bool, False), broyden=table.get("broyden", bool, False))
     names = [c.name for c in system.components]
     if settings.order is not None and sorted(map(str, settings.order)) != sorted(names):
         table.fail("order", f"must list every component once: {', '.join(names)}")
