@@ -96,7 +96,8 @@ def pf_history(akmcs, path: Path) -> Path:  # noqa: ANN001
 def enrichment(study: Study, X: np.ndarray, n_design: int, pairs, path: Path, bounds=None) -> Path:  # noqa: ANN001
     """Design and enrichment samples in the chosen planes over the admissible map (Fig. 3.11)."""
     plt = _plt()
-    pairs = pairs or [(study.names[0], study.names[1])] if len(study.names) > 1 else []
+    if not pairs:
+        pairs = [(study.names[0], study.names[1])] if len(study.names) > 1 else []
     fig, axes = plt.subplots(1, max(len(pairs), 1), figsize=(4.5 * max(len(pairs), 1), 4), squeeze=False)
     for ax, (a, b) in zip(axes.flat, pairs):
         i, j = study.names.index(a), study.names.index(b)

@@ -29,7 +29,7 @@ except ``initial_size`` (32) and ``doublings`` (4), the thesis's 12-D design of 
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from fmicpem.study.fields import Table
@@ -47,12 +47,12 @@ class DesignSettings:
     w2: float = 1.0
     k_sigma: float = 0.0
 
-    def cost_function(self, names: list[str], nominal) -> "Callable":  # noqa: ANN001
+    def cost_function(self, names: list[str], nominal: Sequence[float]) -> Callable[[Sequence[float]], float]:
         """c(theta) for theta in study order (linear in the tightening of each controlled tolerance)."""
         index = [names.index(n) for n in self.controlled]
         loosest = [max(abs(lo - nominal[i]), abs(hi - nominal[i])) for i, lo, hi in zip(index, self.lower, self.upper)]
 
-        def cost(theta) -> float:  # noqa: ANN001
+        def cost(theta: Sequence[float]) -> float:
             return float(sum(c * (t - abs(theta[i] - nominal[i])) for i, c, t in zip(index, self.cost, loosest)))
         return cost
 
