@@ -12,6 +12,11 @@ interface values (no BLAS), so results do not depend on the CPU.
 from __future__ import annotations
 
 
+def _scales(abs_tol: list[float], unknowns: list[int]) -> list[float]:
+    """1 / abs_tol of each iteration variable (1 where the tolerance is 0): residuals in tolerances."""
+    return [1.0 / abs_tol[i] if abs_tol[i] > 0 else 1.0 for i in unknowns]
+
+
 def _dot(a: list[float], b: list[float]) -> float:
     total = 0.0
     for x, y in zip(a, b):
@@ -25,7 +30,7 @@ class Relaxation:
 
     def __init__(self, omega: float, aitken: bool, abs_tol: list[float], unknowns: list[int]):
         self.omega0, self.aitken, self.unknowns = omega, aitken, unknowns
-        self.scale = [1.0 / abs_tol[i] if abs_tol[i] > 0 else 1.0 for i in unknowns]
+        self.scale = _scales(abs_tol, unknowns)
         self.omega, self.last = omega, None
 
     def start_step(self) -> None:
@@ -56,7 +61,7 @@ class Broyden:
 
     def __init__(self, omega: float, abs_tol: list[float], unknowns: list[int]):
         self.unknowns = unknowns
-        self.scale = [1.0 / abs_tol[i] if abs_tol[i] > 0 else 1.0 for i in unknowns]
+        self.scale = _scales(abs_tol, unknowns)
         n = len(unknowns)
         self.J = [[(-1.0 / omega if i == j else 0.0) for j in range(n)] for i in range(n)]
         self.last: tuple[list[float], list[float]] | None = None
