@@ -11,7 +11,8 @@ import argparse
 import importlib
 import sys
 
-COMMANDS = ["example", "modes", "info", "simulate", "evaluate", "fidelity", "assess", "bounds-check"]
+COMMANDS = ["example", "modes", "info", "simulate", "evaluate", "fidelity", "assess", "bounds-check", "convergence",
+            "diagnose"]
 
 
 class CLIError(Exception):

@@ -14,7 +14,12 @@ chirp      amplitude, f1 [Hz], duration [s]; f0 [Hz] (0),    sum over the bands 
            [deg/s] (0), axis ("none"); second band:          sin(psi_b(t) + phase_b) d_b(t), see below
            amplitude_2 (0), f0_2, f1_2, phase_2, angle_2,
            angle_rate_2 (all 0)
+multisine  rms, f0 [Hz], f1 [Hz], period [s]; seed (0)       random-phase multisine, see below
 =========  ================================================  ==========================================
+
+multisine: equal-amplitude cosines at every multiple j / period of 1 / period in [f0, f1] (at least one),
+phases uniform on [0, 2 pi) drawn from ``seed``, scaled to the root-mean-square value ``rms``; periodic with
+``period``. A broadband record for identification (a different seed gives another realisation).
 
 chirp: a linear frequency sweep, instantaneous frequency f_b(t) = f0_b + (f1_b - f0_b) t / duration for
 t <= duration and f1_b after, i.e. psi_b(t) = 2 pi (f0_b t + (f1_b - f0_b) t^2 / (2 duration)) up to
@@ -46,6 +51,7 @@ KINDS: dict[str, tuple[tuple[str, ...], dict[str, float | str]]] = {
     "chirp": (("amplitude", "f1", "duration"),
               {"f0": 0.0, "phase": 0.0, "angle": 0.0, "angle_rate": 0.0, "axis": "none", "amplitude_2": 0.0,
                "f0_2": 0.0, "f1_2": 0.0, "phase_2": 0.0, "angle_2": 0.0, "angle_rate_2": 0.0}),
+    "multisine": (("rms", "f0", "f1", "period"), {"seed": 0.0}),
 }
 _TEXT = ("file", "column", "time_column", "axis")
 AXES = ("none", "x", "z")
@@ -71,7 +77,20 @@ class Excitation:
             return sum(p["amplitude" + b] * np.sin(sweep_phase(t, p["f0" + b], p["f1" + b], p["duration"])
                                                    + p["phase" + b])
                        * _direction(p["axis"], p["angle" + b] + p["angle_rate" + b] * t) for b in ("", "_2"))
+        if self.kind == "multisine":
+            return multisine(t, p["rms"], p["f0"], p["f1"], p["period"], int(p["seed"]))
         return np.interp(t, *self.samples)
+
+
+def multisine(t: np.ndarray, rms: float, f0: float, f1: float, period: float, seed: int) -> np.ndarray:
+    """Random-phase multisine (see the module docstring) at the times ``t`` [s]."""
+    lines = np.arange(max(1, int(np.ceil(f0 * period - 1e-9))), int(np.floor(f1 * period + 1e-9)) + 1)
+    phases = np.random.default_rng(seed).uniform(0.0, 2 * np.pi, len(lines))
+    frequencies = 2 * np.pi * lines / period
+    total = np.zeros_like(t)
+    for w, phase in zip(frequencies, phases):
+        total += np.cos(w * t + phase)
+    return total * rms / np.sqrt(len(lines) / 2)
 
 
 def sweep_phase(t: np.ndarray, f0: float, f1: float, duration: float) -> np.ndarray:
@@ -105,6 +124,10 @@ def make_excitation(kind: str, params: dict, base_dir: Path | str = ".") -> Exci
     full = {k: v if k in _TEXT else float(v) for k, v in full.items()}
     if kind == "chirp":
         _check_chirp(full)
+    if kind == "multisine" and not (full["period"] > 0 and 0 <= full["f0"] <= full["f1"]
+                                    and full["f1"] * full["period"] >= max(1.0, full["f0"] * full["period"])):
+        raise ValueError("multisine excitation: needs period > 0 and 0 <= f0 <= f1 with a multiple of 1/period "
+                         f"in [f0, f1], got f0 = {full['f0']}, f1 = {full['f1']}, period = {full['period']}")
     return Excitation(kind, full, _samples(full, Path(base_dir)) if kind == "csv" else None)
 
 

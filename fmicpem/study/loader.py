@@ -47,6 +47,9 @@ Example (thesis Sec. 3.3, see ``models/oscillator/study.toml``)::
     eps_adm = 1e-3                        # maximum admissible P[phi < phi_adm]
     indicator = "phi"                     # optional (default: the first indicator)
 
+    [diagnosis]                           # optional: how measured records map to the model, for
+                                          #   `fmicpem diagnose` (read by fmicpem.diagnosis.setup)
+
     [analysis]                            # optional: sizes and stopping rules of `fmicpem fidelity`,
     initial_size = 25                     #   see fmicpem.study.analysis
     doublings = 2
@@ -89,7 +92,8 @@ def load_study(path: str | Path) -> Study:
     study = Study(system, theta, excitation, indicators, _settings(settings, system, qois, recorded),
                   phi_adm=reliability.get("phi_adm", float), eps_adm=reliability.get("eps_adm", float),
                   reliability_indicator=reliability.get("indicator", str, next(iter(indicators))), path=path,
-                  analysis=read_analysis(top.table("analysis", {}), [p.name for p in theta]))
+                  analysis=read_analysis(top.table("analysis", {}), [p.name for p in theta]),
+                  diagnosis=top.get("diagnosis", dict, {}))
     if study.reliability_indicator not in indicators:
         reliability.fail("indicator", f"no indicator '{study.reliability_indicator}'")
     if not 0 < study.eps_adm < 1:

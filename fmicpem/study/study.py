@@ -42,6 +42,7 @@ class Study:
     reliability_indicator: str
     path: Path | None = None
     analysis: AnalysisSettings = field(default_factory=AnalysisSettings)
+    diagnosis: dict = field(default_factory=dict)  # the raw [diagnosis] table, see fmicpem.diagnosis.setup
     _emulated: CoSimulationResult | None = field(default=None, init=False, repr=False, compare=False)
 
     @property

@@ -1,0 +1,63 @@
+"""``fmicpem diagnose``: where a measured record and the model differ, which effect explains it, how far the
+gap shrinks once the effect is modelled."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from fmicpem.cli.options import add_quiet
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("diagnose", help="sim-to-real gap diagnosis of a measured record",
+                       description="Replays the study's model on a measured record (CSV or Parquet, a time column "
+                                   "and one column per logged channel, mapped by the study's [diagnosis] table "
+                                   "or --channels), localises the gap (per channel, interface, block, time window "
+                                   "and frequency), calibrates candidate effects (artefacts on every connection "
+                                   "and channel, uncertain FMU parameters), selects the ones that explain the gap "
+                                   "(BIC on the effective sample size, held-out error) and reports the gap before "
+                                   "and after on the calibration and validation records.")
+    p.add_argument("study", type=Path, metavar="STUDY", help="study file (TOML) with a [diagnosis] table")
+    p.add_argument("--measured", type=Path, required=True, metavar="RUN.csv", help="the calibration record")
+    p.add_argument("--validate", type=Path, nargs="*", default=[], metavar="RUN2.csv",
+                   help="records with another excitation, for the held-out checks (default: the record's "
+                        "last quarter is held out)")
+    p.add_argument("--channels", type=Path, default=None, metavar="FILE",
+                   help="TOML file with a [diagnosis] table to use instead of the study's")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="write diagnosis.json, figures and report.html here")
+    p.add_argument("--json", action="store_true", help="print diagnosis.json to stdout")
+    add_quiet(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from fmicpem.diagnosis.engine import diagnose
+    from fmicpem.fmu import build_all
+
+    build_all()
+    progress = None if args.quiet else (lambda message: print(f"diagnose: {message}", file=sys.stderr))
+    summary = diagnose(args.study, args.measured, args.validate, out=args.out, channels=args.channels,
+                       progress=progress)
+    if args.json:
+        from fmicpem.diagnosis.output import _json_default
+
+        print(json.dumps(summary, indent=2, default=_json_default))
+        return 0
+    print(summary["verdict"])
+    for c in summary["selected"]:
+        values = ", ".join(f"{k} = {v['value']:.4g} [{_fmt(v['low'])}, {_fmt(v['high'])}]"
+                           for k, v in c["parameters"].items())
+        print(f"  {c['effect']} at {c['location']}: {values} (delta BIC {c['delta_bic']:.1f})")
+    for a in summary["ambiguous"]:
+        print(f"  ambiguous: {' / '.join(a['candidates'])}: {a['reason']}")
+    if args.out is not None:
+        print(f"report: {args.out / 'report.html'}")
+    return 0
+
+
+def _fmt(value: float | None) -> str:
+    return "?" if value is None else f"{value:.4g}"

@@ -1,0 +1,161 @@
+"""Calibration of candidate effects on a record, and the statistics that compare them.
+
+:class:`Objective` is the misfit of the model plus some effects: the stacked residuals
+``(prediction - measured) / RMS(measured)`` of every compared signal in the cut replay (see
+:mod:`.replay`), over the calibration samples. :func:`calibrate` fits one candidate on top of already
+selected effects: the cost at its multi-start points, then a bounded least-squares refinement
+(scipy ``least_squares``, trust-region reflective) from the best two points, or a bounded scalar search
+for non-smooth one-parameter effects (quantisation, saturation, zero-order hold).
+
+Residuals of time series are autocorrelated, so the information criterion uses an effective sample size
+``n_eff = n (1 - rho) / (1 + rho)`` (rho: lag-1 autocorrelation of the residual of the best fit, per
+signal): ``BIC = n_eff ln(RSS / n) + k ln(n_eff)``; parameter intervals are the Gauss-Newton covariance
+``s^2 (J^T J)^-1`` inflated by ``n / n_eff`` (95 %, normal).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import optimize
+
+from fmicpem.diagnosis.candidates import Candidate
+from fmicpem.diagnosis.effects import Effects
+from fmicpem.diagnosis.records import Record
+from fmicpem.diagnosis.replay import Prediction, Replayer, residuals
+
+
+class Objective:
+    """Residuals of the cut replay of ``record`` with effects, on the samples of ``mask``."""
+
+    def __init__(self, replayer: Replayer, record: Record, scales: dict[str, float], mask: np.ndarray | None = None):
+        self.replayer, self.record, self.scales, self.mask = replayer, record, scales, mask
+        self.base = replayer.cut(record)
+        self.evaluations = 0
+
+    def prediction(self, effects: Effects) -> Prediction:
+        self.evaluations += 1
+        return self.replayer.cut(self.record, effects, self.base) if effects.items else self.base
+
+    def residuals(self, effects: Effects, mask: np.ndarray | None | str = "default") -> np.ndarray:
+        m = self.mask if isinstance(mask, str) else mask
+        return residuals(self.record, self.prediction(effects), self.replayer.compared, self.scales, m)
+
+    def rss(self, effects: Effects) -> float:
+        r = self.residuals(effects)
+        return float(r @ r)
+
+
+@dataclass
+class Fit:
+    """A calibrated candidate: values ``x``, residual sum of squares ``rss`` (in units of the signals' RMS),
+    Jacobian ``jac`` of the residuals at ``x`` (None if not computed), number of evaluations."""
+
+    candidate: Candidate
+    x: np.ndarray
+    rss: float
+    residual: np.ndarray
+    jac: np.ndarray | None = None
+    evaluations: int = 0
+    interval: np.ndarray | None = field(default=None)
+
+    @property
+    def effects(self) -> Effects:
+        return Effects([self.candidate.effect(self.x)])
+
+
+def screen(candidate: Candidate, objective: Objective, fixed: Effects) -> tuple[float, np.ndarray]:
+    """The lowest RSS among the candidate's multi-start points (its cheap screening cost) and that point."""
+    best, best_x = np.inf, None
+    for start in candidate.starts:
+        rss = objective.rss(fixed + [candidate.effect(start)])
+        if rss < best:
+            best, best_x = rss, np.array(start, dtype=float)
+    return best, best_x
+
+
+def calibrate(candidate: Candidate, objective: Objective, fixed: Effects = Effects()) -> Fit:
+    """Fit ``candidate`` on top of ``fixed`` (multi-start, then local refinement; see the module docstring)."""
+    lower, upper = np.array(candidate.lower), np.array(candidate.upper)
+    start_evals = objective.evaluations
+    costs = sorted(((objective.rss(fixed + [candidate.effect(s)]), tuple(s)) for s in candidate.starts))
+
+    def fun(x: np.ndarray) -> np.ndarray:
+        return objective.residuals(fixed + [candidate.effect(np.clip(x, lower, upper))])
+
+    best_x, best_rss, jac = np.array(costs[0][1]), costs[0][0], None
+    if candidate.smooth:
+        for _, start in costs[:2]:
+            x0 = np.clip(np.array(start), lower + 1e-9 * (upper - lower), upper - 1e-9 * (upper - lower))
+            result = optimize.least_squares(fun, x0, bounds=(lower, upper), x_scale=upper - lower,
+                                            diff_step=1e-4, max_nfev=40 * len(x0), method="trf")
+            rss = float(2 * result.cost)
+            if rss < best_rss:
+                best_x, best_rss, jac = result.x, rss, result.jac
+    else:
+        grid = np.array([s[0] for s in candidate.starts])
+        i = int(np.argmin([abs(g - best_x[0]) for g in grid]))
+        lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
+        result = optimize.minimize_scalar(lambda v: float(np.sum(fun(np.array([v])) ** 2)), bounds=(lo, hi),
+                                          method="bounded", options={"xatol": 1e-4 * (hi - lo)})
+        if result.fun < best_rss:
+            best_x, best_rss = np.array([result.x]), float(result.fun)
+    residual = fun(best_x)
+    if jac is None:
+        jac = _jacobian(fun, best_x, residual, lower, upper)
+    return Fit(candidate, best_x, float(residual @ residual), residual, jac, objective.evaluations - start_evals)
+
+
+def _jacobian(fun, x: np.ndarray, r0: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Forward (or, at the upper bound, backward) differences with 1e-3 of each parameter's range."""
+    columns = []
+    for i in range(len(x)):
+        h = 1e-3 * (upper[i] - lower[i])
+        step = h if x[i] + h <= upper[i] else -h
+        xi = x.copy()
+        xi[i] += step
+        columns.append((fun(xi) - r0) / step)
+    return np.column_stack(columns)
+
+
+def effective_size(residual: np.ndarray, lengths: list[int]) -> float:
+    """Effective number of independent samples of a residual made of segments of ``lengths`` (one per
+    signal): each segment's n (1 - rho) / (1 + rho), rho its lag-1 autocorrelation (clipped to [0, 1))."""
+    total, start = 0.0, 0
+    for n in lengths:
+        seg = residual[start:start + n]
+        start += n
+        if n < 3 or not np.any(seg):
+            total += max(n, 1)
+            continue
+        seg = seg - seg.mean()
+        rho = float(np.clip((seg[1:] @ seg[:-1]) / (seg @ seg), 0.0, 0.999))
+        total += max(n * (1 - rho) / (1 + rho), 1.0)
+    return total
+
+
+def delta_bic(rss: float, rss_reference: float, k: int, n_eff: float) -> float:
+    """BIC of a fit with ``k`` more parameters than the reference, minus the reference's (negative: better)."""
+    return float(n_eff * np.log(max(rss, 1e-300) / max(rss_reference, 1e-300)) + k * np.log(n_eff))
+
+
+def intervals(fit: Fit, n: int, n_eff: float, level: float = 0.95) -> np.ndarray:
+    """``(k, 2)`` lower/upper bounds of the parameters (Gauss-Newton, inflated by n / n_eff; clipped to the
+    bounds); NaN where the Jacobian does not determine a parameter."""
+    from scipy.stats import norm
+
+    k = len(fit.x)
+    if fit.jac is None or n <= k:
+        return np.full((k, 2), np.nan)
+    s2 = fit.rss / (n - k) * n / max(n_eff, 1.0)
+    jtj = fit.jac.T @ fit.jac
+    try:
+        cov = s2 * np.linalg.inv(jtj)
+    except np.linalg.LinAlgError:
+        return np.full((k, 2), np.nan)
+    sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+    z = norm.ppf(0.5 + level / 2)
+    lo = np.maximum(fit.x - z * sd, fit.candidate.lower)
+    hi = np.minimum(fit.x + z * sd, fit.candidate.upper)
+    return np.column_stack([lo, hi])

@@ -1,0 +1,290 @@
+"""The diagnosis itself: records -> gap before -> localisation -> screened, calibrated candidates ->
+selected effects (greedy, with a stopping rule) -> gap after, on the calibration and validation records.
+
+Decision rules (all stated in the report):
+
+- a candidate is *significant* when its BIC (on the effective sample size, :mod:`.calibrate`) is lower than
+  the model's without it by more than ``BIC_MARGIN`` (10: "very strong" on Kass and Raftery's scale) and it
+  lowers the held-out error (validation records, else the held-out tail of the record) by at least
+  ``HELD_OUT_GAIN`` (5 %). The second rule guards against flexible effects that fit the noise that logged
+  driving signals carry into an open-loop replay (a quantiser's irregular cost can always find a step
+  that lowers a noise-driven residual on the calibration record; it does not carry over);
+- among significant candidates within ``BIC_MARGIN`` of the best, the held-out error decides (unless it
+  agrees within ``HELD_OUT_TIE``, when the lower BIC, usually the simpler effect, is kept); they are
+  reported as ambiguous, and as not separable by this excitation when their effects on the signals are
+  nearly collinear (correlation above ``COLLINEAR``) or their held-out errors agree within 2 %;
+- effects are added one at a time (each on top of those already selected) until no candidate is
+  significant or ``MAX_EFFECTS`` are selected; nothing significant gives the verdict "no significant gap".
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from fmicpem.diagnosis.calibrate import Fit, Objective, calibrate, delta_bic, effective_size, intervals, screen
+from fmicpem.diagnosis.candidates import Library, library
+from fmicpem.diagnosis.effects import Effects
+from fmicpem.diagnosis.output import localisation
+from fmicpem.diagnosis.records import Record, read_record
+from fmicpem.diagnosis.replay import Prediction, Replayer, residuals, scales
+from fmicpem.diagnosis.setup import DiagnosisSetup, read_setup
+from fmicpem.study import Study, load_study
+
+BIC_MARGIN = 10.0
+COLLINEAR = 0.98
+HELD_OUT_GAIN = 0.05
+HELD_OUT_TIE = 0.02  # held-out errors within 2 % do not decide: the lower BIC (fewer parameters) does
+MAX_EFFECTS = 3
+SHORTLIST = (8, 4)  # candidates calibrated after screening, in the first and in later selection rounds
+
+Progress = Callable[[str], None]
+
+
+@dataclass
+class DiagnosisResult:
+    """``summary``: the JSON-able diagnosis (see ``docs/diagnosis.md``); ``selected``: the fitted effects;
+    ``fits``: every calibrated candidate of the first round; ``predictions``: closed-loop replays
+    ``{(record name, "before" | "after"): prediction}``; ``records``: calibration first."""
+
+    summary: dict
+    selected: list[Fit]
+    fits: list[Fit]
+    predictions: dict[tuple[str, str], Prediction]
+    records: list[Record]
+    setup: DiagnosisSetup
+    replayer: Replayer
+    held_out: np.ndarray | None = field(default=None)
+
+
+class Diagnosis:
+    """Diagnose the gap between ``study``'s model and the ``measured`` record; ``validate``: records with
+    another excitation for the held-out checks; ``channels``: a channel file overriding the study's
+    ``[diagnosis]`` table."""
+
+    def __init__(self, study: Study | str | Path, measured: str | Path, validate: Sequence[str | Path] = (),
+                 channels: str | Path | None = None, progress: Progress | None = None):
+        self.study = study if isinstance(study, Study) else load_study(study)
+        self.setup = read_setup(self.study, channels)
+        self.replayer = Replayer(self.study, self.setup)
+        dt = self.study.settings.dt
+        read = lambda p: read_record(p, self.setup.channels, dt, self.setup.time_column, self.replayer.inputs)  # noqa: E731
+        self.record = read(measured)
+        self.validation = [read(p) for p in validate]
+        self.progress = progress or (lambda message: None)
+
+    # ----- pieces -----
+    def _masks(self) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """(calibration mask, held-out mask) on the calibration record: all / none with validation records,
+        else the record's first and last parts."""
+        if self.validation:
+            return None, None
+        t = self.record.time
+        held = t >= (1 - self.setup.validation_fraction) * t[-1]
+        return ~held, held
+
+    def run(self) -> DiagnosisResult:
+        """Everything, in the order of the module docstring."""
+        from fmicpem.diagnosis.localise import channel_gaps
+
+        started = time.perf_counter()
+        rep, record = self.replayer, self.record
+        cal_mask, held_mask = self._masks()
+        sc = scales(record, rep.compared)
+        self.progress("replaying the model on the records")
+        before = {r.name: rep.closed_loop(r) for r in [record, *self.validation]}
+        objective = Objective(rep, record, sc, cal_mask)
+        self._cut_base = objective.base
+        held = [_HeldOut(rep, v, sc, None) for v in self.validation] or [_HeldOut(rep, record, sc, held_mask,
+                                                                                    objective.base)]
+        lib = library(rep, record)
+        self.progress(f"screening {len(lib.candidates)} candidate effects")
+        selected: list[Fit] = []
+        rounds: list[list[dict]] = []
+        first_fits: list[Fit] = []
+        ambiguous: list[dict] = []
+        fixed = Effects()
+        rss_now = objective.rss(fixed)
+        held_now = sum(h.rss(fixed) for h in held)
+        lengths = _lengths(record, rep.compared, cal_mask)
+        while len(selected) < MAX_EFFECTS:
+            taken = {(f.candidate.kind, f.candidate.location) for f in selected}
+            pool = [c for c in lib.candidates if (c.kind, c.location) not in taken]
+            screened = sorted(((screen(c, objective, fixed)[0], i, c) for i, c in enumerate(pool)),
+                              key=lambda item: item[:2])
+            shortlist = [c for _, _, c in screened[:SHORTLIST[bool(selected)]]]
+            self.progress(f"round {len(rounds) + 1}: calibrating {', '.join(c.label for c in shortlist)}")
+            fits = [calibrate(c, objective, fixed) for c in shortlist]
+            best = min(fits, key=lambda f: f.rss)
+            n_eff = effective_size(best.residual, lengths)
+            rows = []
+            for f in fits:
+                f.interval = intervals(f, len(f.residual), n_eff)
+                held_rss = sum(h.rss(fixed + f.effects) for h in held)
+                rows.append({"fit": f, "delta_bic": delta_bic(f.rss, rss_now, len(f.x), n_eff),
+                             "held_out": held_rss / held_now if held_now > 0 else 1.0,
+                             "gap_removed": 1 - f.rss / rss_now if rss_now > 0 else 0.0, "n_eff": n_eff})
+            rows.sort(key=lambda r: r["delta_bic"])
+            rounds.append(rows)
+            if not selected:
+                first_fits = fits
+            significant = [r for r in rows if r["delta_bic"] < -BIC_MARGIN and r["held_out"] < 1 - HELD_OUT_GAIN]
+            if not significant:
+                break
+            close = [r for r in significant if r["delta_bic"] < significant[0]["delta_bic"] + BIC_MARGIN]
+            best_held = min(r["held_out"] for r in close)
+            chosen = min((r for r in close if r["held_out"] <= best_held * (1 + HELD_OUT_TIE)),
+                         key=lambda r: r["delta_bic"])
+            ambiguous += _ambiguities(chosen, close, objective, fixed)
+            selected.append(chosen["fit"])
+            fixed = fixed + chosen["fit"].effects
+            rss_now, held_now = chosen["fit"].rss, sum(h.rss(fixed) for h in held)
+            self.progress(f"selected {chosen['fit'].candidate.label} (delta BIC {chosen['delta_bic']:.1f})")
+        self.progress("replaying the model with the selected effects")
+        after = {r.name: rep.closed_loop(r, fixed) for r in [record, *self.validation]} if selected else {}
+        predictions = {(k, "before"): v for k, v in before.items()} | {(k, "after"): v for k, v in after.items()}
+        summary = self._summary(lib, rounds, selected, ambiguous, predictions, channel_gaps, held_mask)
+        summary["timings"] = {"total_s": time.perf_counter() - started, "evaluations": objective.evaluations}
+        return DiagnosisResult(summary, selected, first_fits, predictions, [record, *self.validation], self.setup,
+                               rep, held_mask)
+
+    # ----- summary -----
+    def _summary(self, lib: Library, rounds: list[list[dict]], selected: list[Fit], ambiguous: list[dict],
+                 predictions: dict, channel_gaps, held_mask: np.ndarray | None) -> dict:
+        rep, record = self.replayer, self.record
+        records = [record, *self.validation]
+
+        def gaps(r: Record, which: str, mask: np.ndarray | None = None) -> dict:
+            p = predictions[(r.name, which)]
+            keep = slice(None) if mask is None else mask
+            return channel_gaps(r.time[keep], {s: r.signals[s][keep] for s in rep.compared},
+                                {s: p[s][keep] for s in rep.compared})
+
+        def total(g: dict) -> float:
+            return float(np.mean([v["gamma2"] for v in g.values()]))
+
+        gap_before = gaps(record, "before")
+        candidates = [_candidate_row(row, rank) for rank, row in enumerate(rounds[0], start=1)] if rounds else []
+        chosen = [_candidate_row(next(r for rr in rounds for r in rr if r["fit"] is f), i + 1)
+                  for i, f in enumerate(selected)]
+        out = {
+            "study": str(self.study.path), "measured": str(record.path),
+            "validate": [str(v.path) for v in self.validation],
+            "inputs": rep.inputs, "compared": rep.compared, "notes": [n for r in records for n in r.notes],
+            "gap_before": gap_before, "gap_before_total": total(gap_before),
+            "localisation": localisation(rep, record, predictions[(record.name, "before")], self._cut_base),
+            "candidates": candidates, "selected": chosen, "ambiguous": ambiguous,
+            "rounds": [[_candidate_row(r, i + 1) for i, r in enumerate(rows)] for rows in rounds],
+            "skipped": lib.skipped, "significant": bool(selected),
+        }
+        if selected:
+            after = {"calibration": gaps(record, "after"),
+                     "validation": {v.name: gaps(v, "after") for v in self.validation}}
+            reduction = {"calibration": 1 - total(after["calibration"]) / total(gap_before),
+                         "validation": {v.name: 1 - total(after["validation"][v.name]) / total(gaps(v, "before"))
+                                        for v in self.validation}}
+            if held_mask is not None:
+                reduction["held_out_window"] = 1 - total(gaps(record, "after", held_mask)) / total(
+                    gaps(record, "before", held_mask))
+            out["gap_after"], out["gap_reduction"] = after, reduction
+            names = " + ".join(f.candidate.label for f in selected)
+            out["verdict"] = (f"the gap is explained by {names}: it removes {100 * reduction['calibration']:.0f} % "
+                              "of the calibration gap" + "".join(f", {100 * v:.0f} % on {k}"
+                                                                for k, v in reduction["validation"].items()))
+        else:
+            best = rounds[0][0] if rounds and rounds[0] else None
+            out["verdict"] = "no significant gap: no candidate effect beats the measurement noise" + (
+                f" (none lowers the BIC by more than {BIC_MARGIN:g} and the held-out error by "
+                f"{100 * HELD_OUT_GAIN:g} %; best by BIC: {best['fit'].candidate.label}, delta BIC "
+                f"{best['delta_bic']:.1f}, held-out error ratio {best['held_out']:.3f})" if best else "")
+        return out
+
+
+class _HeldOut:
+    """RSS of the cut replay of a held-out record (or of the held-out samples of the calibration record)."""
+
+    def __init__(self, replayer: Replayer, record: Record, sc: dict[str, float], mask: np.ndarray | None,
+                 base: Prediction | None = None):
+        self.replayer, self.record, self.scales, self.mask = replayer, record, sc, mask
+        self.base = base if base is not None else replayer.cut(record)
+
+    def rss(self, effects: Effects) -> float:
+        p = self.replayer.cut(self.record, effects, self.base) if effects.items else self.base
+        r = residuals(self.record, p, self.replayer.compared, self.scales, self.mask)
+        return float(r @ r)
+
+
+def _lengths(record: Record, signals: list[str], mask: np.ndarray | None) -> list[int]:
+    return [int((np.isfinite(record.signals[s]) & (True if mask is None else mask)).sum()) for s in signals]
+
+
+def _candidate_row(row: dict, rank: int) -> dict:
+    f: Fit = row["fit"]
+    iv = f.interval if f.interval is not None else np.full((len(f.x), 2), np.nan)
+    return {"effect": f.candidate.kind, "location": f.candidate.location,
+            "parameters": {n: {"value": float(v), "low": _num(lo), "high": _num(hi)}
+                           for n, v, (lo, hi) in zip(f.candidate.names, f.x, iv)},
+            "delta_bic": row["delta_bic"], "gap_removed": row["gap_removed"],
+            "held_out_ratio": row["held_out"], "n_eff": row["n_eff"], "rank": rank, "rss": f.rss,
+            "evaluations": f.evaluations, "score": row["gap_removed"], "note": ""}
+
+
+def _num(v: float) -> float | None:
+    return None if not np.isfinite(v) else float(v)
+
+
+def _ambiguities(chosen: dict, close: list[dict], objective: Objective, fixed: Effects) -> list[dict]:
+    """The candidates that explain the calibration data about as well as the chosen one, and why."""
+    out = []
+    base = objective.residuals(fixed)
+    signature = objective.residuals(fixed + chosen["fit"].effects) - base
+    for other in close:
+        if other is chosen:
+            continue
+        s2 = objective.residuals(fixed + other["fit"].effects) - base
+        corr = float(signature @ s2 / (np.linalg.norm(signature) * np.linalg.norm(s2) + 1e-300))
+        same_held = abs(other["held_out"] - chosen["held_out"]) <= 0.02 * max(chosen["held_out"], 1e-12)
+        labels = [chosen["fit"].candidate.label, other["fit"].candidate.label]
+        if corr > COLLINEAR or same_held:
+            reason = (f"the excitation cannot separate them: their effects on the signals correlate at {corr:.3f}"
+                      f" and their held-out errors are {chosen['held_out']:.3g} vs {other['held_out']:.3g}; a "
+                      "record with more bandwidth would")
+        else:
+            reason = (f"delta BIC {chosen['delta_bic']:.1f} vs {other['delta_bic']:.1f} (within {BIC_MARGIN:g}); "
+                      f"the held-out error decided: {chosen['held_out']:.3g} vs {other['held_out']:.3g}")
+        out.append({"candidates": labels, "correlation": corr, "reason": reason})
+    return out
+
+
+def diagnose(study: Study | str | Path, measured: str | Path, validate: Sequence[str | Path] = (),
+             out: str | Path | None = None, channels: str | Path | None = None, workers: int = 1,
+             progress: Progress | None = None) -> dict:
+    """Run a :class:`Diagnosis` and return its summary; with ``out`` also write diagnosis.json, the figures
+    and report.html there (see :func:`fmicpem.diagnosis.output.write_outputs`)."""
+    result = Diagnosis(study, measured, validate, channels, progress).run()
+    if out is not None:
+        from fmicpem.diagnosis.output import write_outputs
+
+        write_outputs(result, Path(out))
+    return result.summary
+
+
+def gap_with(study: Study | str | Path, record: str | Path, effects: Effects,
+             channels: str | Path | None = None) -> dict[str, float]:
+    """Closed-loop gap (gamma^2 per compared signal and their mean, "total") of the model with ``effects``
+    on a record: what a known effect achieves (used to score diagnoses)."""
+    from fmicpem.diagnosis.localise import channel_gaps
+
+    study = study if isinstance(study, Study) else load_study(study)
+    setup = read_setup(study, channels)
+    rep = Replayer(study, setup)
+    rec = read_record(record, setup.channels, study.settings.dt, setup.time_column, rep.inputs)
+    p = rep.closed_loop(rec, effects)
+    g = channel_gaps(rec.time, {s: rec.signals[s] for s in rep.compared}, {s: p[s] for s in rep.compared})
+    out = {s: v["gamma2"] for s, v in g.items()}
+    out["total"] = float(np.mean(list(out.values())))
+    return out

@@ -1,0 +1,170 @@
+"""Measured records: a CSV or Parquet file with a time column [s] and one column per logged channel, read
+onto the model's synchronisation grid ``t_k = k dt`` (k = 0..n).
+
+What is handled, and said in :attr:`Record.notes`: a time column that does not start at 0 (shifted), a
+sampling period other than dt (linear interpolation; a record sampled more coarsely than dt is accepted
+with a note), NaN samples in a compared channel (kept as NaN: residuals ignore them), short NaN gaps in an
+input channel (at most ``MAX_INPUT_GAP`` samples, interpolated), extra columns (ignored). Refused with a
+one-line :class:`RecordError` naming the file and channel: a missing mapped column, a non-numeric or
+non-increasing time column, an input channel with a longer gap, a record shorter than two grid steps.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from collections.abc import Collection, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+MAX_INPUT_GAP = 10  # samples of an input channel that may be interpolated over
+
+
+class RecordError(ValueError):
+    """A measured record that cannot be used (one-line message naming the file and channel)."""
+
+
+@dataclass
+class Record:
+    """A record on the model grid: ``signals[signal]`` is the measured value of a model signal at ``time``."""
+
+    path: Path | None
+    time: np.ndarray
+    signals: dict[str, np.ndarray]
+    columns: dict[str, str] = field(default_factory=dict)  # model signal -> logged column
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def dt(self) -> float:
+        return float(self.time[1] - self.time[0])
+
+    @property
+    def duration(self) -> float:
+        return float(self.time[-1])
+
+    @property
+    def name(self) -> str:
+        return self.path.name if self.path else "record"
+
+
+def read_table(path: Path) -> pd.DataFrame:
+    """A CSV (``.csv``, ``.txt``) or Parquet (``.parquet``) file as a DataFrame."""
+    if not path.is_file():
+        raise RecordError(f"{path}: no such measured record")
+    try:
+        if path.suffix.lower() == ".parquet":
+            if not any(importlib.util.find_spec(m) for m in ("pyarrow", "fastparquet")):
+                raise RecordError(f"{path}: reading Parquet needs pyarrow or fastparquet (pip install pyarrow)")
+            return pd.read_parquet(path)
+        return pd.read_csv(path)
+    except (OSError, ValueError) as error:
+        raise RecordError(f"{path}: cannot read the record: {str(error).splitlines()[0]}") from None
+
+
+def read_record(path: str | Path, channels: Mapping[str, str], dt: float, time_column: str = "time",
+                inputs: Collection[str] = ()) -> Record:
+    """Read ``path`` and map its columns (``channels``: column -> model signal) onto the grid of step ``dt``
+    [s] covering the record; ``inputs`` are the signals that drive the model (no NaN allowed after gap filling)."""
+    path = Path(path)
+    frame = read_table(path)
+    if time_column not in frame.columns:
+        raise RecordError(f"{path}: no time column '{time_column}' (columns: {', '.join(map(str, frame.columns))})")
+    missing = [c for c in channels if c not in frame.columns]
+    if missing:
+        raise RecordError(f"{path}: no column '{missing[0]}' (mapped to {channels[missing[0]]}); columns: "
+                          f"{', '.join(map(str, frame.columns))}")
+    t = pd.to_numeric(frame[time_column], errors="coerce").to_numpy(float)
+    if not np.all(np.isfinite(t)) or len(t) < 2 or not np.all(np.diff(t) > 0):
+        raise RecordError(f"{path}: time column '{time_column}' must be finite and strictly increasing")
+    notes = []
+    if t[0] != 0.0:
+        notes.append(f"time starts at {t[0]:.6g} s: shifted to 0")
+        t = t - t[0]
+    period = float(np.median(np.diff(t)))
+    if abs(period - dt) > 1e-6 * dt:
+        notes.append(f"sampled every {period:.6g} s, model grid dt = {dt:.6g} s: linearly interpolated"
+                     + (" (the record is coarser than the grid)" if period > dt * (1 + 1e-6) else ""))
+    n = int(np.floor(t[-1] / dt + 1e-9))
+    if n < 2:
+        raise RecordError(f"{path}: the record lasts {t[-1]:.6g} s, less than two grid steps of {dt:.6g} s")
+    grid = np.arange(n + 1) * dt
+    extra = [str(c) for c in frame.columns if c not in channels and c != time_column]
+    if extra:
+        notes.append(f"columns not mapped, ignored: {', '.join(extra)}")
+    signals, columns = {}, {}
+    for column, signal in channels.items():
+        values = pd.to_numeric(frame[column], errors="coerce").to_numpy(float)
+        bad = ~np.isfinite(values)
+        if bad.all():
+            raise RecordError(f"{path}: channel '{column}' ({signal}) has no numeric value")
+        if signal in inputs and bad.any():
+            longest = _longest_run(bad)
+            if longest > MAX_INPUT_GAP:
+                raise RecordError(f"{path}: input channel '{column}' ({signal}) has a gap of {longest} samples "
+                                  f"(at most {MAX_INPUT_GAP} can be interpolated)")
+            notes.append(f"input channel '{column}': {int(bad.sum())} missing sample(s) interpolated")
+        signals[signal] = _resample(t, values, grid, fill=signal in inputs)
+        columns[signal] = column
+    return Record(path, grid, signals, columns, notes)
+
+
+def _longest_run(mask: np.ndarray) -> int:
+    padded = np.concatenate(([0], mask.astype(np.int8), [0]))
+    edges = np.flatnonzero(np.diff(padded))
+    return int((edges[1::2] - edges[::2]).max()) if len(edges) else 0
+
+
+def _resample(t: np.ndarray, values: np.ndarray, grid: np.ndarray, fill: bool) -> np.ndarray:
+    """Linear interpolation onto ``grid``; NaN samples are bridged (``fill``) or make their neighbourhood NaN."""
+    good = np.isfinite(values)
+    out = np.interp(grid, t[good], values[good])
+    if not fill and not good.all():
+        near = np.interp(grid, t, (~good).astype(float))  # > 0 next to a missing sample
+        out[near > 0] = np.nan
+    return out
+
+
+def denoise(values: np.ndarray, dt: float, margin: float = 3.0) -> tuple[np.ndarray, float | None]:
+    """A logged signal that drives a replay, with its measurement noise removed above its band.
+
+    Noise on a driving signal passes through the model (errors in variables) and would favour effects that
+    happen to filter it. The white-noise floor is the median Welch PSD over the upper half of the spectrum,
+    the signal's band is where the PSD exceeds ten times that floor, and a zero-phase 4th-order Butterworth
+    low-pass (scipy ``sosfiltfilt``) cuts at ``margin`` times the band's top (attenuation below 2e-4 inside
+    the band). Returns the signal and the cut-off [Hz], or the signal unchanged and None when there is no
+    noise floor (a noise-free record) or the band reaches 80 % of the Nyquist frequency.
+    """
+    from scipy import signal
+
+    nyquist = 0.5 / dt
+    if len(values) < 64 or not np.all(np.isfinite(values)):
+        return values, None
+    f, psd, floor = _spectrum(values, dt)
+    if floor <= 1e-12 * float(psd.max()):
+        return values, None
+    above = np.flatnonzero(psd > 10 * floor)
+    cutoff = margin * f[above[-1]] if len(above) else 0.8 * nyquist
+    if cutoff >= 0.8 * nyquist:
+        return values, None
+    sos = signal.butter(4, cutoff, fs=1 / dt, output="sos")
+    pad = min(len(values) - 1, int(10 / (cutoff * dt)))  # ten periods of the cut-off: no edge transient
+    return signal.sosfiltfilt(sos, values, padlen=pad), float(cutoff)
+
+
+def _spectrum(values: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """Welch PSD of the finite samples and its white-noise floor (median over the upper half of the band)."""
+    from scipy import signal
+
+    v = values[np.isfinite(values)]
+    f, psd = signal.welch(v, fs=1 / dt, nperseg=min(len(v), 4096))
+    return f, psd, float(np.median(psd[f > 0.25 / dt]))
+
+
+def noise_level(values: np.ndarray, dt: float) -> float:
+    """Standard deviation of the white measurement noise of a logged signal whose content lies below half the
+    Nyquist frequency: the PSD floor times the Nyquist bandwidth [signal unit] (0 for fewer than 64 samples)."""
+    if np.isfinite(values).sum() < 64:
+        return 0.0
+    return float(np.sqrt(_spectrum(values, dt)[2] * 0.5 / dt))

@@ -1,0 +1,271 @@
+"""Replays of the model on a measured record, with or without candidate effects.
+
+Two ways to replay (``Replayer``):
+
+- :meth:`Replayer.closed_loop`: the whole co-simulated system driven by the measured inputs, as the test ran
+  (gives the gap of every compared signal: "how far is the model from the test").
+- :meth:`Replayer.cut`: every connection whose received value was logged is cut there: its receiving FMU
+  input is driven by the measurement, and its chain is replayed on its own, from the sent value that the
+  replayed sending FMU produces, to predict the logged received value. (Not from the logged sent value: its
+  measurement noise would pass through the chain, and a delay between samples, which interpolates, would
+  then look better than the true one; the sending FMU's own output is compared with its log anyway.) Each FMU and each chain is
+  then compared with measurements at its own ports, so a mismatch is localised to a block; a candidate effect
+  only needs the blocks it touches re-run. Components still coupled through connections whose received value
+  is not logged are replayed together (a "group").
+
+Predictions are dicts ``signal -> values`` on the record's grid; a replay that fails or goes unstable gives
+NaN from the point it stopped, and :func:`residuals` turns those into a large penalty.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import warnings
+from collections.abc import Iterable
+
+import numpy as np
+
+from fmicpem.diagnosis.effects import Effects, apply_chain
+from fmicpem.diagnosis.records import Record, denoise
+from fmicpem.diagnosis.setup import DiagnosisSetup
+from fmicpem.fmu.instance import read_description
+from fmicpem.master import CoSimulation, MasterSettings
+from fmicpem.study import Study
+from fmicpem.system.model import System
+
+PENALTY = 1e3  # residual (in units of the signal's RMS) of a sample the model could not produce
+
+Prediction = dict[str, np.ndarray]
+
+
+@dataclasses.dataclass(frozen=True)
+class CutChain:
+    """A chain replayed on its own: ``name`` (the chain, or the connection for an identity connection),
+    its connections' sent and received signals, and its artefact specs in the nominal system."""
+
+    name: str
+    sent: tuple[str, ...]
+    received: tuple[str, ...]
+    has_chain: bool
+
+
+class Replayer:
+    """Replays of ``study``'s nominal system (theta at nominal) against records mapped by ``setup``."""
+
+    def __init__(self, study: Study, setup: DiagnosisSetup):
+        self.study, self.setup = study, setup
+        self.nominal: System = study.artefact_system(study.nominal)
+        mapped = list(setup.channels.values())
+        self.inputs = [s for s in mapped if self._is_input(s)]
+        self.compared = [s for s in mapped if s not in self.inputs]
+        ends = {f"{c.end[0]}.{c.end[1]}": c for c in self.nominal.connections}
+        self.cut_chains = self._cut_chains(set(mapped) & set(ends))
+        cut = {name for ch in self.cut_chains for name in self._connections_of(ch)}
+        self.cut_connections = cut
+        self.groups = self._groups(cut)
+        self._drivers: dict[tuple[int, str], np.ndarray] = {}
+
+    # ----- structure -----
+    def _is_input(self, signal: str) -> bool:
+        if signal in self.study.excitation:
+            return True
+        component, variable = signal.split(".", 1)
+        if any(f"{c.end[0]}.{c.end[1]}" == signal or f"{c.start[0]}.{c.start[1]}" == signal
+               for c in self.nominal.connections):
+            return False
+        variables = {v.name: v for v in read_description(self.nominal.fmu_path(component)).modelVariables}
+        if variable not in variables:
+            raise ValueError(f"diagnosis channel {self.setup.signals[signal]}: component '{component}' has no "
+                             f"variable '{variable}'")
+        return variables[variable].causality == "input"
+
+    def _connections_of(self, chain: CutChain) -> list[str]:
+        return [f"{s}->{r}" for s, r in zip(chain.sent, chain.received)]
+
+    def _cut_chains(self, logged_ends: set[str]) -> list[CutChain]:
+        chains = []
+        for spec in self.nominal.chains:
+            conns = [self.nominal.connection(n) for n in spec.connections]
+            ends = [f"{c.end[0]}.{c.end[1]}" for c in conns]
+            if all(e in logged_ends for e in ends):
+                chains.append(CutChain(spec.name, tuple(f"{c.start[0]}.{c.start[1]}" for c in conns), tuple(ends),
+                                       True))
+        for c in self.nominal.connections:
+            end = f"{c.end[0]}.{c.end[1]}"
+            if c.chain is None and end in logged_ends:
+                chains.append(CutChain(c.name, (f"{c.start[0]}.{c.start[1]}",), (end,), False))
+        return chains
+
+    def _groups(self, cut: set[str]) -> list[list[str]]:
+        """Components coupled through connections that are not cut (union-find), in system order."""
+        parent = {c.name: c.name for c in self.nominal.components}
+
+        def root(n: str) -> str:
+            while parent[n] != n:
+                n = parent[n]
+            return n
+
+        for c in self.nominal.connections:
+            if c.name not in cut:
+                parent[root(c.start[0])] = root(c.end[0])
+        groups: dict[str, list[str]] = {}
+        for c in self.nominal.components:
+            groups.setdefault(root(c.name), []).append(c.name)
+        return list(groups.values())
+
+    def chain_of(self, name: str) -> CutChain | None:
+        """The cut chain called ``name`` (None if that chain is not cut)."""
+        return next((ch for ch in self.cut_chains if ch.name == name), None)
+
+    # ----- replays -----
+    def driver(self, record: Record, signal: str) -> np.ndarray:
+        """A logged signal that drives a replay, denoised (:func:`~.records.denoise`; cached per record)."""
+        key = (id(record), signal)
+        if key not in self._drivers:
+            values, cutoff = denoise(record.signals[signal], record.dt)
+            if cutoff is not None:
+                record.notes.append(f"{record.columns.get(signal, signal)} drives the model: its measurement "
+                                    f"noise is filtered out above {cutoff:.3g} Hz (zero-phase)")
+            self._drivers[key] = values
+        return self._drivers[key]
+
+    def _settings(self, record: Record, order: list[str] | None, record_signals: Iterable[str]) -> MasterSettings:
+        s = self.study.settings
+        own = [r for r in s.record if r.split(".")[0] in order]
+        return dataclasses.replace(s, dt=record.dt, t_end=round(record.duration / record.dt) * record.dt,
+                                   order=order, record=list(dict.fromkeys([*own, *record_signals])))
+
+    def _excitation(self, record: Record, effects: Effects, components: set[str]) -> dict:
+        excitation = {k: f for k, f in self.study.excitation.items() if k.split(".")[0] in components}
+        for signal in self.inputs:
+            if signal.split(".")[0] in components:
+                excitation[signal] = _Samples(effects.channel("input", signal, self.driver(record, signal),
+                                                              record.dt, self.study.settings.seed))
+        return excitation
+
+    def _run(self, system: System, record: Record, excitation: dict, signals: list[str]) -> Prediction:
+        names = [c.name for c in system.components]
+        order = [n for n in (self.study.settings.order or names) if n in names]
+        ports = {f"{p[0]}.{p[1]}" for c in system.connections for p in (c.start, c.end)} | set(excitation)
+        settings = self._settings(record, order, [s for s in signals if s not in ports])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            result = CoSimulation(system, settings, excitation).run()
+        n = len(record.time)
+        out = {}
+        for s in signals:
+            values = np.full(n, np.nan)
+            got = result.data[s].to_numpy() if s in result.data else np.empty(0)
+            values[:len(got)] = got[:n]
+            out[s] = values
+        return out
+
+    def closed_loop(self, record: Record, effects: Effects = Effects()) -> Prediction:
+        """Every compared signal of the whole system driven by the record's inputs, with ``effects``."""
+        system = effects.apply(self.nominal)
+        names = {c.name for c in system.components}
+        prediction = self._run(system, record, self._excitation(record, effects, names), self.compared)
+        return self._outputs(record, prediction, effects)
+
+    def cut(self, record: Record, effects: Effects = Effects(), base: Prediction | None = None) -> Prediction:
+        """Every compared signal with the logged connections cut (see the module docstring). With ``base`` (the
+        cut replay without effects) only the groups and chains that ``effects`` touch are re-run."""
+        system = effects.apply(self.nominal)
+        prediction: Prediction = {}
+        rerun: set[str] = set()
+        for group in self.groups:
+            if base is not None and not self._touches(effects, group):
+                prediction.update({s: base[s] for s in self._group_signals(group)})
+                continue
+            prediction.update(self._run_group(system, group, record, effects))
+            rerun |= set(group)
+        for chain in self.cut_chains:
+            touched = (effects.at("chain", chain.name) or effects.at("connection", chain.name)
+                       or any(s.split(".")[0] in rerun for s in chain.sent))
+            if base is not None and not touched:
+                prediction.update({r: base[r] for r in chain.received})
+            else:
+                prediction.update(self._replay_chain(system, chain, record, prediction))
+        return self._outputs(record, prediction, effects)
+
+    def _touches(self, effects: Effects, group: list[str]) -> bool:
+        for e in effects.items:
+            if e.place in ("component", "input") and e.target.split(".")[0] in group:
+                return True
+            if e.place in ("chain", "connection") and e.target not in {ch.name for ch in self.cut_chains}:
+                conns = self.nominal.chain(e.target).connections if e.place == "chain" else [e.target]
+                if any(self.nominal.connection(c).end[0] in group for c in conns):
+                    return True
+        return False
+
+    def _group_signals(self, group: list[str]) -> list[str]:
+        received = {r for ch in self.cut_chains for r in ch.received}
+        sent = [s for ch in self.cut_chains for s in ch.sent]
+        signals = [s for s in self.compared if s not in received] + sent
+        return [s for s in dict.fromkeys(signals) if s.split(".")[0] in group]
+
+    def _run_group(self, system: System, group: list[str], record: Record, effects: Effects) -> Prediction:
+        members = set(group)
+        sub = copy.deepcopy(system)
+        sub.components = [c for c in sub.components if c.name in members]
+        sub.connections = [c for c in sub.connections if c.name not in self.cut_connections
+                           and c.start[0] in members]
+        kept = {c.chain for c in sub.connections}
+        sub.chains = [ch for ch in sub.chains if ch.name in kept]
+        sub.bonds = []
+        excitation = self._excitation(record, effects, members)
+        for chain in self.cut_chains:
+            for r in chain.received:
+                if r.split(".")[0] in members:
+                    excitation[r] = _Samples(self.driver(record, r))
+        return self._run(sub, record, excitation, self._group_signals(group))
+
+    def _replay_chain(self, system: System, chain: CutChain, record: Record, prediction: Prediction) -> Prediction:
+        sent = np.column_stack([prediction[s] for s in chain.sent])
+        specs = system.chain(chain.name).artefacts if chain.name in {c.name for c in system.chains} else []
+        if not np.isfinite(sent).all():
+            return {r: np.full(len(record.time), np.nan) for r in chain.received}
+        out = apply_chain(list(specs), sent, record.dt, self.study.settings.seed, chain.name) if specs else sent
+        return {r: out[:, i] for i, r in enumerate(chain.received)}
+
+    def _outputs(self, record: Record, prediction: Prediction, effects: Effects) -> Prediction:
+        for signal in self.compared:
+            values = prediction[signal]
+            if effects.at("output", signal) and np.isfinite(values).all():
+                prediction[signal] = effects.channel("output", signal, values, record.dt, self.study.settings.seed)
+        return prediction
+
+
+class _Samples:
+    """An excitation given by its values on the grid (the master calls it once with the grid)."""
+
+    def __init__(self, values: np.ndarray):
+        self.values = np.asarray(values, dtype=float)
+
+    def __call__(self, t: np.ndarray) -> np.ndarray:
+        if len(t) != len(self.values):
+            raise ValueError(f"measured excitation has {len(self.values)} samples, the run {len(t)} instants")
+        return self.values
+
+
+def residuals(record: Record, prediction: Prediction, signals: Iterable[str], scales: dict[str, float],
+              mask: np.ndarray | None = None) -> np.ndarray:
+    """Stacked ``(prediction - measured) / scale`` over ``signals`` at the samples of ``mask`` (all by default);
+    missing measurements are left out, samples the model could not produce count :data:`PENALTY`."""
+    parts = []
+    for s in signals:
+        measured, predicted = record.signals[s], prediction[s]
+        keep = np.isfinite(measured) if mask is None else np.isfinite(measured) & mask
+        r = (predicted[keep] - measured[keep]) / scales[s]
+        parts.append(np.where(np.isfinite(r), r, PENALTY))
+    return np.concatenate(parts) if parts else np.empty(0)
+
+
+def scales(record: Record, signals: Iterable[str]) -> dict[str, float]:
+    """RMS of each measured signal (1 where it is zero): the unit in which residuals are compared."""
+    out = {}
+    for s in signals:
+        rms = float(np.sqrt(np.nanmean(record.signals[s] ** 2)))
+        out[s] = rms if rms > 0 else 1.0
+    return out

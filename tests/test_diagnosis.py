@@ -1,0 +1,151 @@
+"""The diagnosis core: records onto the grid, cut replays that localise a mismatch to one block, calibration
+of a withheld effect, and the end-to-end selection (a withheld actuator delay is found; a record with no
+effect is not flagged). Records are made here by co-simulating the coupled oscillators with the effect
+injected (independently of the diagnosis code)."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from fmicpem.diagnosis.calibrate import Objective, calibrate
+from fmicpem.diagnosis.candidates import artefact_candidates
+from fmicpem.diagnosis.effects import Effect, Effects
+from fmicpem.diagnosis.engine import Diagnosis
+from fmicpem.diagnosis.records import RecordError, denoise, read_record
+from fmicpem.diagnosis.replay import Replayer, residuals, scales
+from fmicpem.diagnosis.setup import read_setup
+from fmicpem.fmu import build_all
+from fmicpem.master import CoSimulation
+from fmicpem.study import load_study
+from fmicpem.study.excitation import make_excitation
+from fmicpem.study.fields import StudyError
+
+STUDY = Path(__file__).parents[1] / "models" / "oscillator" / "diagnose.toml"
+DELAY = Effect("delay", "chain:actuator", {"duration": 0.015})
+
+
+@pytest.fixture(scope="module")
+def study():
+    build_all()
+    return load_study(STUDY)
+
+
+def make_record(study, effects: Effects, path: Path, seed: int, duration: float = 20.0, rms: float = 1.0,
+                noise: float = 0.0) -> Path:
+    """Co-simulate the nominal system with ``effects`` under a multisine of 0.02-3 Hz and log every channel."""
+    setup = read_setup(study)
+    system = effects.apply(study.artefact_system(study.nominal))
+    settings = dataclasses.replace(study.settings, t_end=duration, record=["Sigma2.v"])
+    load = make_excitation("multisine", {"rms": rms, "f0": 0.05, "f1": 3.0, "period": duration, "seed": seed})
+    run = CoSimulation(system, settings, {"Sigma2.F": load}).run()
+    rng = np.random.default_rng(seed)
+    columns = {c: run[s] + noise * run[s].std() * rng.standard_normal(len(run.time))
+               for c, s in setup.channels.items()}
+    pd.DataFrame({"time": run.time, **columns}).to_csv(path, index=False)
+    return path
+
+
+def channel_file(tmp_path: Path, kinds: list[str]) -> Path:
+    """The study's [diagnosis] table with the candidate kinds restricted (keeps the tests fast)."""
+    text = STUDY.read_text().split("\n[diagnosis]\n", 1)[1]
+    path = tmp_path / "channels.toml"
+    path.write_text("[diagnosis]\nkinds = [" + ", ".join(f'"{k}"' for k in kinds) + "]\n" + text)
+    return path
+
+
+def test_record_onto_grid_offsets_rates_gaps_and_errors(tmp_path):
+    t = 5.0 + np.arange(0, 2.0001, 0.002)  # 500 Hz, starting at 5 s, onto a 5 ms grid
+    frame = pd.DataFrame({"t": t, "u": np.sin(t), "y": np.cos(t), "extra": 0.0})
+    frame.loc[100, "y"] = np.nan
+    frame.loc[200:203, "u"] = np.nan
+    frame.to_csv(tmp_path / "r.csv", index=False)
+    rec = read_record(tmp_path / "r.csv", {"u": "a.F", "y": "a.x"}, 5e-3, "t", inputs=["a.F"])
+    assert rec.time[0] == 0 and rec.dt == pytest.approx(5e-3) and rec.duration == pytest.approx(2.0)
+    assert np.allclose(rec.signals["a.F"], np.sin(rec.time + 5.0), atol=1e-5)  # gap bridged, offset removed
+    assert np.isnan(rec.signals["a.x"]).sum() >= 1  # a missing compared sample stays missing
+    assert any("shifted" in n for n in rec.notes) and any("extra" in n for n in rec.notes)
+    frame.loc[300:320, "u"] = np.nan
+    frame.to_csv(tmp_path / "r.csv", index=False)
+    with pytest.raises(RecordError, match="input channel 'u'.*gap of 21"):
+        read_record(tmp_path / "r.csv", {"u": "a.F", "y": "a.x"}, 5e-3, "t", inputs=["a.F"])
+    with pytest.raises(RecordError, match="no column 'z' \\(mapped to a.v\\)"):
+        read_record(tmp_path / "r.csv", {"z": "a.v"}, 5e-3, "t")
+
+
+def test_setup_errors_name_the_field(study, tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[diagnosis]\n[diagnosis.channels]\nx = "Nobody.v"\n')
+    with pytest.raises(StudyError, match="diagnosis.channels.x: no component 'Nobody'"):
+        read_setup(study, bad)
+
+
+def test_denoise_keeps_the_band_and_removes_noise():
+    dt = 5e-3
+    t = np.arange(0, 60, dt)
+    clean = np.sin(2 * np.pi * 0.5 * t)
+    noisy = clean + 0.01 * np.random.default_rng(0).standard_normal(len(t))
+    filtered, cutoff = denoise(noisy, dt)
+    assert cutoff is not None and 0.5 < cutoff < 20
+    assert np.std(filtered - clean) < 0.3 * 0.01  # most of the white noise removed
+    assert np.std(filtered - clean) > 0  # and not by returning the clean signal
+
+
+def test_cut_replay_localises_a_withheld_actuator_delay(study, tmp_path):
+    """Closed loop, the delay spoils every signal; with the logged connections cut only the actuator chain's
+    output differs, and adding the true delay makes the replay match the record to rounding."""
+    path = make_record(study, Effects([DELAY]), tmp_path / "cal.csv", seed=1)
+    setup = read_setup(study)
+    rep = Replayer(study, setup)
+    rec = read_record(path, setup.channels, study.settings.dt, inputs=rep.inputs)
+    sc = scales(rec, rep.compared)
+    rms = lambda p, s: float(np.sqrt(np.mean(residuals(rec, p, [s], sc) ** 2)))  # noqa: E731
+    closed, cut = rep.closed_loop(rec), rep.cut(rec)
+    assert all(rms(closed, s) > 1e-3 for s in rep.compared)
+    assert rms(cut, "Sigma2.v_left") > 1e-2
+    assert all(rms(cut, s) < 1e-9 for s in rep.compared if s != "Sigma2.v_left")
+    fixed = rep.cut(rec, Effects([DELAY]), cut)
+    assert all(rms(fixed, s) < 1e-9 for s in rep.compared)
+
+
+def test_calibration_recovers_the_delay_with_an_interval(study, tmp_path):
+    path = make_record(study, Effects([DELAY]), tmp_path / "cal.csv", seed=1, noise=0.01)
+    setup = read_setup(study)
+    rep = Replayer(study, setup)
+    rec = read_record(path, setup.channels, study.settings.dt, inputs=rep.inputs)
+    objective = Objective(rep, rec, scales(rec, rep.compared))
+    (candidate,) = artefact_candidates("delay", "chain:actuator", 1.0, 1.0, rec.dt, setup.max_delay)
+    fit = calibrate(candidate, objective)
+    from fmicpem.diagnosis.calibrate import effective_size, intervals
+
+    iv = intervals(fit, len(fit.residual), effective_size(fit.residual, [len(rec.time)] * len(rep.compared)))
+    assert fit.x[0] == pytest.approx(0.015, rel=0.05)  # within 5 % with 1 % noise
+    assert iv[0, 0] < fit.x[0] < iv[0, 1] and iv[0, 1] - iv[0, 0] < 0.002
+    # the Gauss-Newton interval covers the noise on the compared signals, not the small bias that noise on
+    # the driving signals leaves (errors in variables): allow the truth within three half-widths
+    assert abs(fit.x[0] - 0.015) < 3 * (iv[0, 1] - iv[0, 0]) / 2
+
+
+def test_diagnosis_finds_the_delay_and_does_not_flag_a_clean_record(study, tmp_path):
+    channels = channel_file(tmp_path, ["gain", "delay", "first_order"])
+    cal = make_record(study, Effects([DELAY]), tmp_path / "cal.csv", seed=1, noise=0.01)
+    val = make_record(study, Effects([DELAY]), tmp_path / "val.csv", seed=2, rms=1.5, noise=0.01)
+    result = Diagnosis(study, cal, [val], channels=channels).run()
+    s = result.summary
+    assert s["significant"] and len(s["selected"]) == 1
+    top = s["selected"][0]
+    assert (top["effect"], top["location"]) == ("delay", "chain:actuator")
+    assert top["parameters"]["duration"]["value"] == pytest.approx(0.015, rel=0.1)
+    assert s["gap_reduction"]["validation"]["val.csv"] > 0.8
+    blocks = sorted(s["localisation"]["blocks"], key=lambda b: -b["rms_over_noise"])
+    assert blocks[0]["block"] == "chain actuator" and blocks[0]["verdict"] == "differs"
+    assert blocks[0]["rms_over_noise"] > 1.5 * blocks[1]["rms_over_noise"]  # localised to the actuator
+
+    clean = make_record(study, Effects(), tmp_path / "clean.csv", seed=3, noise=0.01)
+    clean_val = make_record(study, Effects(), tmp_path / "clean_val.csv", seed=4, rms=1.5, noise=0.01)
+    s = Diagnosis(study, clean, [clean_val], channels=channels).run().summary
+    assert not s["significant"] and s["verdict"].startswith("no significant gap")
