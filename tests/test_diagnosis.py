@@ -140,7 +140,7 @@ def test_diagnosis_finds_the_delay_and_does_not_flag_a_clean_record(study, tmp_p
     top = s["selected"][0]
     assert (top["effect"], top["location"]) == ("delay", "chain:actuator")
     assert top["parameters"]["duration"]["value"] == pytest.approx(0.015, rel=0.1)
-    assert s["gap_reduction"]["validation"]["val.csv"] > 0.8
+    assert s["gap_reduction"]["validation"][str(val)] > 0.8
     blocks = sorted(s["localisation"]["blocks"], key=lambda b: -b["rms_over_noise"])
     assert blocks[0]["block"] == "chain actuator" and blocks[0]["verdict"] == "differs"
     assert blocks[0]["rms_over_noise"] > 1.5 * blocks[1]["rms_over_noise"]  # localised to the actuator

@@ -65,14 +65,27 @@ class Fit:
         return Effects([self.candidate.effect(self.x)])
 
 
-def screen(candidate: Candidate, objective: Objective, fixed: Effects) -> tuple[float, np.ndarray]:
-    """The lowest RSS among the candidate's multi-start points (its cheap screening cost) and that point."""
-    best, best_x = np.inf, None
-    for start in candidate.starts:
-        rss = objective.rss(fixed + [candidate.effect(start)])
-        if rss < best:
-            best, best_x = rss, np.array(start, dtype=float)
-    return best, best_x
+def screen(candidate: Candidate, objective: Objective, fixed: Effects, rss0: float) -> float:
+    """Cheap screening cost of a candidate on top of ``fixed`` (whose RSS is ``rss0``): the lowest of the RSS
+    at its multi-start points and, where it has a no-effect point, the RSS that one Gauss-Newton step from
+    there predicts (a score test: ``rss0 - (J^T r)^2 / (J^T J)`` per parameter, J by one forward difference
+    of 1e-3 of the parameter's range into the bounds). The score test finds small deviations (a stiffness
+    off by a few per cent) that coarse starts miss; the starts find effects with no useful slope at the
+    identity (quantisation, saturation)."""
+    best = min(objective.rss(fixed + [candidate.effect(start)]) for start in candidate.starts)
+    if candidate.identity is None:
+        return best
+    x0 = np.array(candidate.identity, dtype=float)
+    r0 = objective.residuals(fixed + [candidate.effect(x0)])
+    for i in range(len(x0)):
+        span = candidate.upper[i] - candidate.lower[i]
+        step = 1e-3 * span if x0[i] + 1e-3 * span <= candidate.upper[i] else -1e-3 * span
+        x = x0.copy()
+        x[i] += step
+        j = (objective.residuals(fixed + [candidate.effect(x)]) - r0) / step
+        if j @ j > 0:
+            best = min(best, rss0 - float(j @ r0) ** 2 / float(j @ j))
+    return best
 
 
 def calibrate(candidate: Candidate, objective: Objective, fixed: Effects = Effects()) -> Fit:

@@ -43,7 +43,8 @@ class Candidate:
 
     @property
     def label(self) -> str:
-        return f"{self.kind} at {self.location}"
+        """``"delay at chain:actuator"``; a parameter change names its parameter: ``"k at component:Sigma2"``."""
+        return f"{'/'.join(self.names) if self.kind == 'parameter' else self.kind} at {self.location}"
 
     def effect(self, x: np.ndarray | tuple[float, ...]) -> Effect:
         """The effect with parameter values ``x`` (in :attr:`names` order)."""

@@ -49,7 +49,7 @@ Progress = Callable[[str], None]
 class DiagnosisResult:
     """``summary``: the JSON-able diagnosis (see ``docs/diagnosis.md``); ``selected``: the fitted effects;
     ``fits``: every calibrated candidate of the first round; ``predictions``: closed-loop replays
-    ``{(record name, "before" | "after"): prediction}``; ``records``: calibration first."""
+    ``{(record key, "before" | "after"): prediction}``; ``records``: calibration first."""
 
     summary: dict
     selected: list[Fit]
@@ -96,7 +96,7 @@ class Diagnosis:
         cal_mask, held_mask = self._masks()
         sc = scales(record, rep.compared)
         self.progress("replaying the model on the records")
-        before = {r.name: rep.closed_loop(r) for r in [record, *self.validation]}
+        before = {r.key: rep.closed_loop(r) for r in [record, *self.validation]}
         objective = Objective(rep, record, sc, cal_mask)
         self._cut_base = objective.base
         held = [_HeldOut(rep, v, sc, None) for v in self.validation] or [_HeldOut(rep, record, sc, held_mask,
@@ -114,7 +114,7 @@ class Diagnosis:
         while len(selected) < MAX_EFFECTS:
             taken = {(f.candidate.kind, f.candidate.location) for f in selected}
             pool = [c for c in lib.candidates if (c.kind, c.location) not in taken]
-            screened = sorted(((screen(c, objective, fixed)[0], i, c) for i, c in enumerate(pool)),
+            screened = sorted(((screen(c, objective, fixed, rss_now), i, c) for i, c in enumerate(pool)),
                               key=lambda item: item[:2])
             shortlist = [c for _, _, c in screened[:SHORTLIST[bool(selected)]]]
             self.progress(f"round {len(rounds) + 1}: calibrating {', '.join(c.label for c in shortlist)}")
@@ -145,7 +145,7 @@ class Diagnosis:
             rss_now, held_now = chosen["fit"].rss, sum(h.rss(fixed) for h in held)
             self.progress(f"selected {chosen['fit'].candidate.label} (delta BIC {chosen['delta_bic']:.1f})")
         self.progress("replaying the model with the selected effects")
-        after = {r.name: rep.closed_loop(r, fixed) for r in [record, *self.validation]} if selected else {}
+        after = {r.key: rep.closed_loop(r, fixed) for r in [record, *self.validation]} if selected else {}
         predictions = {(k, "before"): v for k, v in before.items()} | {(k, "after"): v for k, v in after.items()}
         summary = self._summary(lib, rounds, selected, ambiguous, predictions, channel_gaps, held_mask)
         summary["timings"] = {"total_s": time.perf_counter() - started, "evaluations": objective.evaluations}
@@ -159,7 +159,7 @@ class Diagnosis:
         records = [record, *self.validation]
 
         def gaps(r: Record, which: str, mask: np.ndarray | None = None) -> dict:
-            p = predictions[(r.name, which)]
+            p = predictions[(r.key, which)]
             keep = slice(None) if mask is None else mask
             return channel_gaps(r.time[keep], {s: r.signals[s][keep] for s in rep.compared},
                                 {s: p[s][keep] for s in rep.compared})
@@ -173,19 +173,19 @@ class Diagnosis:
                   for i, f in enumerate(selected)]
         out = {
             "study": str(self.study.path), "measured": str(record.path),
-            "validate": [str(v.path) for v in self.validation],
+            "validate": [v.key for v in self.validation],
             "inputs": rep.inputs, "compared": rep.compared, "notes": [n for r in records for n in r.notes],
             "gap_before": gap_before, "gap_before_total": total(gap_before),
-            "localisation": localisation(rep, record, predictions[(record.name, "before")], self._cut_base),
+            "localisation": localisation(rep, record, predictions[(record.key, "before")], self._cut_base),
             "candidates": candidates, "selected": chosen, "ambiguous": ambiguous,
             "rounds": [[_candidate_row(r, i + 1) for i, r in enumerate(rows)] for rows in rounds],
             "skipped": lib.skipped, "significant": bool(selected),
         }
         if selected:
             after = {"calibration": gaps(record, "after"),
-                     "validation": {v.name: gaps(v, "after") for v in self.validation}}
+                     "validation": {v.key: gaps(v, "after") for v in self.validation}}
             reduction = {"calibration": 1 - total(after["calibration"]) / total(gap_before),
-                         "validation": {v.name: 1 - total(after["validation"][v.name]) / total(gaps(v, "before"))
+                         "validation": {v.key: 1 - total(after["validation"][v.key]) / total(gaps(v, "before"))
                                         for v in self.validation}}
             if held_mask is not None:
                 reduction["held_out_window"] = 1 - total(gaps(record, "after", held_mask)) / total(

@@ -66,15 +66,15 @@ def write_outputs(result, out: Path) -> dict[str, Path]:
     out.mkdir(parents=True, exist_ok=True)
     summary, rep = result.summary, result.replayer
     record = result.records[0]
-    before = result.predictions[(record.name, "before")]
-    after = result.predictions.get((record.name, "after"))
+    before = result.predictions[(record.key, "before")]
+    after = result.predictions.get((record.key, "after"))
     measured = {s: record.signals[s] for s in rep.compared}
     paths = {"before_after": figures.plot_before_after(record.time, measured, before, after,
                                                       out / "before_after.png")}
     for v in result.records[1:]:
         paths[f"validation {v.name}"] = figures.plot_before_after(
-            v.time, {s: v.signals[s] for s in rep.compared}, result.predictions[(v.name, "before")],
-            result.predictions.get((v.name, "after")), out / f"validation_{Path(v.name).stem}.png")
+            v.time, {s: v.signals[s] for s in rep.compared}, result.predictions[(v.key, "before")],
+            result.predictions.get((v.key, "after")), out / f"validation_{Path(v.name).stem}.png")
     residual = {s: before[s] - measured[s] for s in rep.compared}
     spectra = {s: localise.residual_spectrum(record.time, r) for s, r in residual.items() if np.isfinite(r).all()}
     paths["residual"] = figures.plot_residual(record.time, residual, spectra, out / "residual.png")

@@ -46,7 +46,13 @@ class Record:
 
     @property
     def name(self) -> str:
+        """The file name (figure titles, messages)."""
         return self.path.name if self.path else "record"
+
+    @property
+    def key(self) -> str:
+        """The path as given (keys of diagnosis.json; unique where file names are not)."""
+        return str(self.path) if self.path else "record"
 
 
 def read_table(path: Path) -> pd.DataFrame:
