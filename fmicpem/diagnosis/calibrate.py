@@ -59,10 +59,14 @@ class Fit:
     jac: np.ndarray | None = None
     evaluations: int = 0
     interval: np.ndarray | None = field(default=None)
+    nuisance: Candidate | None = None
+    nuisance_x: np.ndarray | None = None
 
     @property
     def effects(self) -> Effects:
-        return Effects([self.candidate.effect(self.x)])
+        """The fitted effect, after the re-tuned nuisance parameters if any."""
+        head = [self.nuisance.effect(self.nuisance_x)] if self.nuisance is not None else []
+        return Effects(head + [self.candidate.effect(self.x)])
 
 
 def screen(candidate: Candidate, objective: Objective, fixed: Effects, rss0: float) -> float:
@@ -88,24 +92,28 @@ def screen(candidate: Candidate, objective: Objective, fixed: Effects, rss0: flo
     return best
 
 
-def calibrate(candidate: Candidate, objective: Objective, fixed: Effects = Effects()) -> Fit:
-    """Fit ``candidate`` on top of ``fixed`` (multi-start, then local refinement; see the module docstring)."""
+def calibrate(candidate: Candidate, objective: Objective, fixed: Effects = Effects(),
+              nuisance: Candidate | None = None) -> Fit:
+    """Fit ``candidate`` on top of ``fixed`` (multi-start, then local refinement; see the module docstring).
+
+    ``nuisance``: model parameters re-tuned together with the candidate (from their current values, its
+    ``identity``), e.g. the linear stiffness and damping of a model fitted without the candidate; the
+    final refinement is then joint (for a non-smooth candidate: over the nuisance parameters at the
+    candidate's best value)."""
     lower, upper = np.array(candidate.lower), np.array(candidate.upper)
     start_evals = objective.evaluations
-    costs = sorted(((objective.rss(fixed + [candidate.effect(s)]), tuple(s)) for s in candidate.starts))
+    base = fixed + ([nuisance.effect(nuisance.identity)] if nuisance is not None else [])
+    costs = sorted(((objective.rss(base + [candidate.effect(s)]), tuple(s)) for s in candidate.starts))
 
     def fun(x: np.ndarray) -> np.ndarray:
-        return objective.residuals(fixed + [candidate.effect(np.clip(x, lower, upper))])
+        return objective.residuals(base + [candidate.effect(np.clip(x, lower, upper))])
 
     best_x, best_rss, jac = np.array(costs[0][1]), costs[0][0], None
     if candidate.smooth:
         for _, start in costs[:2]:
-            x0 = np.clip(np.array(start), lower + 1e-9 * (upper - lower), upper - 1e-9 * (upper - lower))
-            result = optimize.least_squares(fun, x0, bounds=(lower, upper), x_scale=upper - lower,
-                                            diff_step=1e-4, max_nfev=40 * len(x0), method="trf")
-            rss = float(2 * result.cost)
-            if rss < best_rss:
-                best_x, best_rss, jac = result.x, rss, result.jac
+            result = _least_squares(fun, np.array(start), lower, upper)
+            if 2 * result.cost < best_rss:
+                best_x, best_rss, jac = result.x, float(2 * result.cost), result.jac
     else:
         grid = np.array([s[0] for s in candidate.starts])
         i = int(np.argmin([abs(g - best_x[0]) for g in grid]))
@@ -114,10 +122,47 @@ def calibrate(candidate: Candidate, objective: Objective, fixed: Effects = Effec
                                           method="bounded", options={"xatol": 1e-4 * (hi - lo)})
         if result.fun < best_rss:
             best_x, best_rss = np.array([result.x]), float(result.fun)
-    residual = fun(best_x)
-    if jac is None:
-        jac = _jacobian(fun, best_x, residual, lower, upper)
-    return Fit(candidate, best_x, float(residual @ residual), residual, jac, objective.evaluations - start_evals)
+    if nuisance is None:
+        residual = fun(best_x)
+        if jac is None:
+            jac = _jacobian(fun, best_x, residual, lower, upper)
+        return Fit(candidate, best_x, float(residual @ residual), residual, jac, objective.evaluations - start_evals)
+    return _joint(candidate, nuisance, objective, fixed, best_x, start_evals)
+
+
+def _least_squares(fun, x0: np.ndarray, lower: np.ndarray, upper: np.ndarray):  # noqa: ANN001, ANN202
+    """Bounded trust-region least squares from ``x0`` (nudged inside the bounds), scaled by the bounds."""
+    x0 = np.clip(x0, lower + 1e-9 * (upper - lower), upper - 1e-9 * (upper - lower))
+    return optimize.least_squares(fun, x0, bounds=(lower, upper), x_scale=upper - lower, diff_step=1e-4,
+                                  max_nfev=40 * len(x0), method="trf")
+
+
+def _joint(candidate: Candidate, nuisance: Candidate, objective: Objective, fixed: Effects, x_c: np.ndarray,
+           start_evals: int) -> Fit:
+    """The joint refinement of a candidate (at ``x_c``) and the nuisance parameters; see :func:`calibrate`."""
+    k = len(x_c) if candidate.smooth else 0
+    lower = np.concatenate([np.array(candidate.lower)[:k], nuisance.lower])
+    upper = np.concatenate([np.array(candidate.upper)[:k], nuisance.upper])
+
+    def split(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        x = np.clip(x, lower, upper)
+        return (x[:k] if k else x_c), x[k:]
+
+    def fun(x: np.ndarray) -> np.ndarray:
+        xc, xn = split(x)
+        return objective.residuals(fixed + [nuisance.effect(xn), candidate.effect(xc)])
+
+    result = _least_squares(fun, np.concatenate([x_c[:k], nuisance.identity]), lower, upper)
+    xc, xn = split(result.x)
+    residual = fun(result.x)
+    fit = Fit(candidate, xc, float(residual @ residual), residual, result.jac if k else None,
+              objective.evaluations - start_evals, nuisance=nuisance, nuisance_x=xn)
+    if not k:
+        def alone(x: np.ndarray) -> np.ndarray:
+            return objective.residuals(fixed + [nuisance.effect(xn), candidate.effect(x)])
+
+        fit.jac = _jacobian(alone, xc, residual, np.array(candidate.lower), np.array(candidate.upper))
+    return fit
 
 
 def _jacobian(fun, x: np.ndarray, r0: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
@@ -159,15 +204,15 @@ def intervals(fit: Fit, n: int, n_eff: float, level: float = 0.95) -> np.ndarray
     from scipy.stats import norm
 
     k = len(fit.x)
-    if fit.jac is None or n <= k:
+    if fit.jac is None or n <= fit.jac.shape[1]:
         return np.full((k, 2), np.nan)
-    s2 = fit.rss / (n - k) * n / max(n_eff, 1.0)
-    jtj = fit.jac.T @ fit.jac
+    s2 = fit.rss / (n - fit.jac.shape[1]) * n / max(n_eff, 1.0)
+    jtj = fit.jac.T @ fit.jac  # columns: the candidate's parameters, then any jointly fitted nuisance ones
     try:
         cov = s2 * np.linalg.inv(jtj)
     except np.linalg.LinAlgError:
         return np.full((k, 2), np.nan)
-    sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+    sd = np.sqrt(np.clip(np.diag(cov)[:k], 0, None))
     z = norm.ppf(0.5 + level / 2)
     lo = np.maximum(fit.x - z * sd, fit.candidate.lower)
     hi = np.minimum(fit.x + z * sd, fit.candidate.upper)

@@ -18,6 +18,8 @@ import numpy as np
 from fmicpem.diagnosis.effects import Effect
 from fmicpem.diagnosis.records import Record
 from fmicpem.diagnosis.replay import Replayer
+from fmicpem.diagnosis.setup import ParameterRange
+from fmicpem.fmu.instance import read_description
 
 STOCHASTIC = {
     "noise": "white noise only adds variance: it cannot reduce a residual and is part of the null model",
@@ -98,6 +100,7 @@ class Library:
 
     candidates: list[Candidate]
     skipped: list[dict]
+    nuisance: Candidate | None = None  # the parameters re-tuned with every candidate (setup.refit)
 
 
 def places(replayer: Replayer) -> list[tuple[str, list[str]]]:
@@ -131,11 +134,32 @@ def library(replayer: Replayer, record: Record) -> Library:
                 skipped.append({"effect": kind, "location": location, "reason": STOCHASTIC[kind]})
                 continue
             candidates += artefact_candidates(kind, location, amplitude, peak, dt, setup.max_delay)
+    nuisance = [p for p in setup.parameters if p.name in setup.refit]
     for p in setup.parameters:
-        nominal = replayer.nominal.component(p.component).parameters.get(p.variable)
-        start = float(nominal) if isinstance(nominal, (int, float)) and p.lower <= nominal <= p.upper else None
+        if p in nuisance:
+            continue
+        start = _value(replayer, p)
+        start = start if p.lower <= start <= p.upper else None
         starts = tuple((float(v),) for v in np.linspace(p.lower, p.upper, 5))
         candidates.append(Candidate("parameter", f"component:{p.component}", (p.variable,), (p.lower,),
                                     (p.upper,), None if start is None else (start,),
                                     ((start,),) + starts if start is not None else starts))
-    return Library(candidates, skipped)
+    return Library(candidates, skipped, nuisance_candidate(replayer, nuisance) if nuisance else None)
+
+
+def _value(replayer: Replayer, p: ParameterRange) -> float:
+    """A parameter's value in the model: the system's, else the FMU's start value."""
+    value = replayer.nominal.component(p.component).parameters.get(p.variable)
+    if isinstance(value, (int, float)):
+        return float(value)
+    variables = {v.name: v for v in read_description(replayer.nominal.fmu_path(p.component)).modelVariables}
+    return float(variables[p.variable].start)
+
+
+def nuisance_candidate(replayer: Replayer, ranges: list[ParameterRange],
+                       current: dict[str, float] | None = None) -> Candidate:
+    """The re-tuned parameters as one candidate whose identity is their current value (``current``, else the
+    model's)."""
+    values = tuple((current or {}).get(p.variable, _value(replayer, p)) for p in ranges)
+    return Candidate("parameter", f"component:{ranges[0].component}", tuple(p.variable for p in ranges),
+                     tuple(p.lower for p in ranges), tuple(p.upper for p in ranges), values, (values,))

@@ -19,6 +19,7 @@ Decision rules (all stated in the report):
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -118,7 +119,13 @@ class Diagnosis:
                               key=lambda item: item[:2])
             shortlist = [c for _, _, c in screened[:SHORTLIST[bool(selected)]]]
             self.progress(f"round {len(rounds) + 1}: calibrating {', '.join(c.label for c in shortlist)}")
-            fits = [calibrate(c, objective, fixed) for c in shortlist]
+            nuisance = lib.nuisance
+            if nuisance is not None:  # the reference: the nuisance parameters re-tuned alone
+                alone = calibrate(nuisance, objective, fixed)
+                if alone.rss < rss_now:
+                    nuisance = dataclasses.replace(nuisance, identity=tuple(alone.x), starts=(tuple(alone.x),))
+                    rss_now, held_now = alone.rss, sum(h.rss(fixed + alone.effects) for h in held)
+            fits = [calibrate(c, objective, fixed, nuisance) for c in shortlist]
             best = min(fits, key=lambda f: f.rss)
             n_eff = effective_size(best.residual, lengths)
             rows = []
@@ -142,6 +149,9 @@ class Diagnosis:
             ambiguous += _ambiguities(chosen, close, objective, fixed)
             selected.append(chosen["fit"])
             fixed = fixed + chosen["fit"].effects
+            if chosen["fit"].nuisance_x is not None:
+                x = tuple(float(v) for v in chosen["fit"].nuisance_x)
+                lib.nuisance = dataclasses.replace(lib.nuisance, identity=x, starts=(x,))
             rss_now, held_now = chosen["fit"].rss, sum(h.rss(fixed) for h in held)
             self.progress(f"selected {chosen['fit'].candidate.label} (delta BIC {chosen['delta_bic']:.1f})")
         self.progress("replaying the model with the selected effects")
@@ -176,6 +186,7 @@ class Diagnosis:
             "validate": [v.key for v in self.validation],
             "inputs": rep.inputs, "compared": rep.compared, "notes": [n for r in records for n in r.notes],
             "gap_before": gap_before, "gap_before_total": total(gap_before),
+            "gap_before_validation": {v.key: gaps(v, "before") for v in self.validation},
             "localisation": localisation(rep, record, predictions[(record.key, "before")], self._cut_base),
             "candidates": candidates, "selected": chosen, "ambiguous": ambiguous,
             "rounds": [[_candidate_row(r, i + 1) for i, r in enumerate(rows)] for rows in rounds],
@@ -230,7 +241,9 @@ def _candidate_row(row: dict, rank: int) -> dict:
                            for n, v, (lo, hi) in zip(f.candidate.names, f.x, iv)},
             "delta_bic": row["delta_bic"], "gap_removed": row["gap_removed"],
             "held_out_ratio": row["held_out"], "n_eff": row["n_eff"], "rank": rank, "rss": f.rss,
-            "evaluations": f.evaluations, "score": row["gap_removed"], "note": ""}
+            "evaluations": f.evaluations, "score": row["gap_removed"], "note": "",
+            "refit": ({} if f.nuisance is None else
+                      {n: float(v) for n, v in zip(f.nuisance.names, f.nuisance_x)})}
 
 
 def _num(v: float) -> float | None:

@@ -7,6 +7,9 @@ Example (``models/oscillator/diagnose.toml``)::
     max_delay = 0.1                  # largest delay or time constant of a candidate [s] (default 50 dt)
     kinds = ["gain", "delay"]        # optional: artefact kinds tried as candidates (default: all, see CANDIDATE_KINDS)
     validation_fraction = 0.25       # optional: held-out tail of the record when no validation record is given
+    refit = ["Sigma2.k"]             # optional: parameters re-tuned with every candidate (one component; each
+                                     #   needs a [[diagnosis.parameter]] range), e.g. a linear model's k and c
+                                     #   fitted on the same data without the effect
 
     [diagnosis.channels]             # logged column = model signal "component.variable"
     force_reading = "Sigma1.F"
@@ -59,6 +62,7 @@ class DiagnosisSetup:
     kinds: tuple[str, ...] = CANDIDATE_KINDS
     parameters: list[ParameterRange] = field(default_factory=list)
     validation_fraction: float = 0.25
+    refit: tuple[str, ...] = ()
     source: Path | None = None
 
     @property
@@ -110,7 +114,13 @@ def read_setup(study: Study, channel_file: str | Path | None = None) -> Diagnosi
     if not 0 < fraction < 1:
         table.fail("validation_fraction", f"must be in (0, 1), got {fraction}")
     parameters = [_parameter(t, components) for t in table.tables("parameter", [])]
-    setup = DiagnosisSetup(channels, table.get("time", str, "time"), max_delay, kinds, parameters, fraction, path)
+    refit = tuple(table.get("refit", list, []))
+    ranges = {p.name for p in parameters}
+    if any(r not in ranges for r in refit) or len({r.split(".")[0] for r in refit}) > 1:
+        table.fail("refit", f"must name parameters of one component that have a [[diagnosis.parameter]] range "
+                            f"({', '.join(sorted(ranges)) or 'none'}), got {list(refit)}")
+    setup = DiagnosisSetup(channels, table.get("time", str, "time"), max_delay, kinds, parameters, fraction, refit,
+                           path)
     table.finish()
     return setup
 
