@@ -46,6 +46,15 @@ class Objective:
         r = self.residuals(effects)
         return float(r @ r)
 
+    def last_stage(self, location: str) -> list[str]:
+        """The logged signals that an artefact appended at ``location`` acts on last (nothing downstream in
+        the cut replay): a replayed chain's received values or a logged output; [] elsewhere."""
+        place, _, target = location.partition(":")
+        if place == "output":
+            return [target]
+        chain = self.replayer.chain_of(target) if place in ("chain", "connection") else None
+        return list(chain.received) if chain is not None else []
+
 
 @dataclass
 class Fit:
@@ -75,8 +84,13 @@ def screen(candidate: Candidate, objective: Objective, fixed: Effects, rss0: flo
     there predicts (a score test: ``rss0 - (J^T r)^2 / (J^T J)`` per parameter, J by one forward difference
     of 1e-3 of the parameter's range into the bounds). The score test finds small deviations (a stiffness
     off by a few per cent) that coarse starts miss; the starts find effects with no useful slope at the
-    identity (quantisation, saturation)."""
+    identity (saturation); a quantiser acting last on logged signals is scanned exhaustively
+    (:func:`_resolution_scan`)."""
     best = min(objective.rss(fixed + [candidate.effect(start)]) for start in candidate.starts)
+    signals = objective.last_stage(candidate.location) if candidate.kind == "quantisation" else None
+    if signals:
+        q = _resolution_scan(objective, objective.prediction(fixed), signals, candidate.lower[0], candidate.upper[0])
+        best = min(best, objective.rss(fixed + [candidate.effect((q,))]))
     if candidate.identity is None:
         return best
     x0 = np.array(candidate.identity, dtype=float)
@@ -109,7 +123,13 @@ def calibrate(candidate: Candidate, objective: Objective, fixed: Effects = Effec
         return objective.residuals(base + [candidate.effect(np.clip(x, lower, upper))])
 
     best_x, best_rss, jac = np.array(costs[0][1]), costs[0][0], None
-    if candidate.smooth:
+    signals = objective.last_stage(candidate.location) if candidate.kind == "quantisation" else None
+    if signals:
+        q = _resolution_scan(objective, objective.prediction(base), signals, candidate.lower[0], candidate.upper[0])
+        rss = float(np.sum(fun(np.array([q])) ** 2))
+        if rss < best_rss:
+            best_x, best_rss = np.array([q]), rss
+    elif candidate.smooth:
         for _, start in costs[:2]:
             result = _least_squares(fun, np.array(start), lower, upper)
             if 2 * result.cost < best_rss:
@@ -128,6 +148,33 @@ def calibrate(candidate: Candidate, objective: Objective, fixed: Effects = Effec
             jac = _jacobian(fun, best_x, residual, lower, upper)
         return Fit(candidate, best_x, float(residual @ residual), residual, jac, objective.evaluations - start_evals)
     return _joint(candidate, nuisance, objective, fixed, best_x, start_evals)
+
+
+def _resolution_scan(objective: Objective, prediction: dict[str, np.ndarray], signals: list[str], lower: float,
+                     upper: float, points: int = 4000) -> float:
+    """The quantisation step q in [lower, upper] that best maps the predicted signals onto the logged ones,
+    ``q rint(prediction / q)`` against the measurement, by an exhaustive scan (the cost jumps with q: a
+    step off by a fraction of the noise over the number of levels already misses, so no local search finds
+    it): a log-spaced grid, then a linear one around its best point. Only for a quantiser that acts last on
+    logged signals, whose effect is then a function of the prediction alone."""
+    pairs = []
+    for s in signals:
+        m = objective.record.signals[s]
+        keep = np.isfinite(m) if objective.mask is None else np.isfinite(m) & objective.mask
+        pairs.append((prediction[s][keep], m[keep], objective.scales[s]))
+
+    def costs(grid: np.ndarray) -> np.ndarray:
+        total = np.zeros(len(grid))
+        for x, m, scale in pairs:
+            for i in range(0, len(grid), 256):
+                q = grid[i:i + 256, None]
+                total[i:i + 256] += np.sum(((q * np.rint(x / q) - m) / scale) ** 2, axis=1)
+        return total
+
+    grid = np.geomspace(lower, upper, points)
+    best = int(np.argmin(costs(grid)))
+    fine = np.linspace(grid[max(best - 1, 0)], grid[min(best + 1, points - 1)], 401)
+    return float(fine[int(np.argmin(costs(fine)))])
 
 
 def _least_squares(fun, x0: np.ndarray, lower: np.ndarray, upper: np.ndarray):  # noqa: ANN001, ANN202
