@@ -557,9 +557,29 @@ def test_every_kind_builds_and_runs():
     valid = {"gain": {"factor": 2.0}, "bias": {"value": 1.0}, "noise": {"variance": 1.0}, "delay": {"duration": 0.1},
              "signal_loss": {"probability": 0.1, "rate": 1.0}, "quantisation": {"resolution": 0.1},
              "zoh": {"period": 0.1}, "saturation": {}, "first_order": {"time_constant": 0.1},
-             "second_order": {"natural_frequency": 1.0, "damping_ratio": 0.7}, "drift": {"rate": 1.0, "std": 1.0}}
+             "second_order": {"natural_frequency": 1.0, "damping_ratio": 0.7}, "drift": {"rate": 1.0, "std": 1.0},
+                 "hold": {"starts": [0.1], "durations": [0.05]}}
     assert set(valid) == set(PARAMETERS)
     for kind, params in valid.items():
         assert make_artefact(S(kind, params)).kind == kind
         y = run([S(kind, params)], np.ones((10, 3)), 0.05)[0]
         assert y.shape == (10, 3) and np.all(np.isfinite(y))
+
+
+def test_hold_replays_the_events_of_a_signal_loss_realisation():
+    """A ``hold`` with the events a ``signal_loss`` drew (converted to seconds) gives the same output bitwise,
+    and it rejects events that are not one duration per start."""
+    dt, n = 5e-3, 4000
+    x = np.sin(np.arange(n + 1) * dt * 3.0)
+    loss = ArtefactChain.from_specs([ArtefactSpec("signal_loss", {"probability": 0.01, "rate": 10.0})])
+    loss.reset(dt, n, 7, "c")
+    lost = np.array([loss.step(k, np.array([v]))[0] for k, v in enumerate(x)])
+    events = loss.blocks[0].events
+    assert len(events) > 10
+    hold = ArtefactChain.from_specs([ArtefactSpec("hold", {"starts": [k * dt for k, _ in events],
+                                                          "durations": [(m - 0.5) * dt for _, m in events]})])
+    hold.reset(dt, n, 0, "c")
+    held = np.array([hold.step(k, np.array([v]))[0] for k, v in enumerate(x)])
+    assert np.array_equal(held, lost)
+    with pytest.raises(ArtefactError, match="durations"):
+        make_artefact(ArtefactSpec("hold", {"starts": [0.1, 0.2], "durations": [0.05]}))

@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from .base import SNAP, AdditiveBlock, Block, LinearBlock, ResampleBlock, expm, fit, foh, require, show, stream
-from .spec import PARAMETERS, PER_COMPONENT, ArtefactError, ArtefactSpec
+from .spec import EVENT_LISTS, PARAMETERS, PER_COMPONENT, ArtefactError, ArtefactSpec
 
 
 class Gain(Block):
@@ -174,6 +174,30 @@ class SignalLoss(ResampleBlock):
         return source
 
 
+class Hold(ResampleBlock):
+    """``hold``: given signal-loss events, the loss ``i`` starting at the step k nearest to ``starts[i]`` [s] and
+    covering ``ceil(durations[i] / dt)`` steps (at least one), during which the output equals the output at
+    step k - 1, as :class:`SignalLoss` (whose :attr:`~SignalLoss.events` it can replay); events may not
+    start at t = 0 and are cut at the end of the run. Deterministic: no random draw."""
+
+    kind = "hold"
+
+    def __init__(self, starts: np.ndarray, durations: np.ndarray) -> None:
+        starts, durations = np.atleast_1d(starts), np.atleast_1d(durations)
+        require(starts.shape == durations.shape, self.kind, "durations", "one per start", durations)
+        require(np.all(starts > 0), self.kind, "starts", "> 0", starts)
+        require(np.all(durations > 0), self.kind, "durations", "> 0", durations)
+        self._starts, self._durations = starts, durations
+
+    def positions(self, dt: float, n_steps: int, seed: np.random.SeedSequence) -> np.ndarray:
+        source = np.arange(n_steps + 1)
+        for t, d in sorted(zip(self._starts.tolist(), self._durations.tolist())):
+            k = max(int(round(t / dt)), 1)
+            if k <= n_steps:
+                source[k:min(k + max(int(np.ceil(d / dt - SNAP)), 1), n_steps + 1)] = source[k - 1]
+        return source
+
+
 class Quantisation(Block):
     """``quantisation``: ``y = resolution * rint(x / resolution)``, resolution > 0 (ties round to even)."""
 
@@ -259,14 +283,14 @@ class SecondOrder(LinearBlock):
 
 _KINDS: dict[str, type[Block]] = {
     cls.kind: cls
-    for cls in (Gain, Bias, Noise, Delay, SignalLoss, Quantisation, ZeroOrderHold, Saturation, FirstOrder,
+    for cls in (Gain, Bias, Noise, Delay, SignalLoss, Hold, Quantisation, ZeroOrderHold, Saturation, FirstOrder,
                 SecondOrder, Drift)
 }
 
 
 def _value(kind: str, name: str, value: object) -> float | np.ndarray:
     """One parameter as a float, or (per-component parameters) a 1-D float array; finite."""
-    vector = name in PER_COMPONENT
+    vector = name in PER_COMPONENT or name in EVENT_LISTS
     rule = "a number or a sequence of numbers" if vector else "a number"
     try:
         if isinstance(value, (str, bytes, bool)):
@@ -274,7 +298,7 @@ def _value(kind: str, name: str, value: object) -> float | np.ndarray:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
         raise ArtefactError(f"{kind}: {name} must be {rule}, got {value!r}") from None
-    if arr.ndim > int(vector) or arr.size == 0:
+    if arr.ndim > int(vector) or (arr.size == 0 and name not in EVENT_LISTS):
         raise ArtefactError(f"{kind}: {name} must be {rule}, got {value!r}")
     require(np.all(np.isfinite(arr)), kind, name, "finite", arr)
     return arr.reshape(-1) if vector else float(arr)

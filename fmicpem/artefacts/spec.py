@@ -17,6 +17,8 @@ saturation     lower, upper [signal unit] (either may be omitted)
 first_order    time_constant [s]
 second_order   natural_frequency [rad/s], damping_ratio [-]
 drift          rate [1/s] of the first-order Markov process, std [signal unit] (stationary)
+hold           starts [s], durations [s]: given signal-loss events (one realisation, e.g. estimated
+               from a record): the output freezes as in signal_loss during each event
 =============  ==========================================================================
 
 The amplitude parameters listed in :data:`PER_COMPONENT` may also be given as a sequence with one value per
@@ -42,9 +44,12 @@ PARAMETERS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "first_order": (("time_constant",), ()),
     "second_order": (("natural_frequency", "damping_ratio"), ()),
     "drift": (("rate", "std"), ()),
+    "hold": (("starts", "durations"), ()),
 }
 
 PER_COMPONENT: frozenset[str] = frozenset({"factor", "value", "variance", "resolution", "lower", "upper", "std"})
+#: Parameters that are lists of events (any length, shared by the components).
+EVENT_LISTS: frozenset[str] = frozenset({"starts", "durations"})
 
 
 class ArtefactError(ValueError):

@@ -15,6 +15,7 @@ signal): ``BIC = n_eff ln(RSS / n) + k ln(n_eff)``; parameter intervals are the 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -70,10 +71,20 @@ class Fit:
     interval: np.ndarray | None = field(default=None)
     nuisance: Candidate | None = None
     nuisance_x: np.ndarray | None = None
+    realisation: Effects | None = None  # a random effect: its realisation found in the record
+    realise: Callable[[Record, Prediction, np.ndarray | None], Effects] | None = None  # ... in another record
+    events: int = 0  # number of random events in the realisation (each costs 2 parameters in the BIC)
+
+    @property
+    def n_parameters(self) -> int:
+        """Parameters counted by the information criterion."""
+        return 2 * self.events if self.realisation is not None else len(self.x)
 
     @property
     def effects(self) -> Effects:
         """The fitted effect, after the re-tuned nuisance parameters if any."""
+        if self.realisation is not None:
+            return self.realisation
         head = [self.nuisance.effect(self.nuisance_x)] if self.nuisance is not None else []
         return Effects(head + [self.candidate.effect(self.x)])
 

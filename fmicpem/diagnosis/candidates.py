@@ -23,7 +23,8 @@ from fmicpem.fmu.instance import read_description
 
 STOCHASTIC = {
     "noise": "white noise only adds variance: it cannot reduce a residual and is part of the null model",
-    "signal_loss": "a random realisation, not a deterministic effect: not calibrated by least squares",
+    "signal_loss": "looked for as hold events only where the cut replay predicts the logged output "
+                   "(a replayed chain or a logged output; fmicpem.diagnosis.events)",
     "drift": "a random realisation, not a deterministic effect: not calibrated by least squares",
 }
 
@@ -130,6 +131,9 @@ def library(replayer: Replayer, record: Record) -> Library:
         amplitude = float(np.sqrt(np.nanmean(measured[0] ** 2))) or 1.0
         peak = float(np.nanmax(np.abs(measured[0]))) or 1.0
         for kind in setup.kinds:
+            place, _, target = location.partition(":")
+            if kind == "signal_loss" and (place == "output" or replayer.chain_of(target) is not None):
+                continue  # looked for as hold events (fmicpem.diagnosis.events)
             if kind in STOCHASTIC:
                 skipped.append({"effect": kind, "location": location, "reason": STOCHASTIC[kind]})
                 continue

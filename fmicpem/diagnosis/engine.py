@@ -28,8 +28,9 @@ from pathlib import Path
 import numpy as np
 
 from fmicpem.diagnosis.calibrate import Fit, Objective, calibrate, delta_bic, effective_size, intervals, screen
-from fmicpem.diagnosis.candidates import Library, library
+from fmicpem.diagnosis.candidates import Library, library, places
 from fmicpem.diagnosis.effects import Effects
+from fmicpem.diagnosis.events import signal_loss_fits
 from fmicpem.diagnosis.output import localisation
 from fmicpem.diagnosis.records import Record, read_record
 from fmicpem.diagnosis.replay import Prediction, Replayer, residuals, scales
@@ -124,15 +125,19 @@ class Diagnosis:
                 alone = calibrate(nuisance, objective, fixed)
                 if alone.rss < rss_now:
                     nuisance = dataclasses.replace(nuisance, identity=tuple(alone.x), starts=(tuple(alone.x),))
-                    rss_now, held_now = alone.rss, sum(h.rss(fixed + alone.effects) for h in held)
+                    rss_now, held_now = alone.rss, sum(h.rss(h.fixed + alone.effects) for h in held)
             fits = [calibrate(c, objective, fixed, nuisance) for c in shortlist]
+            if "signal_loss" in self.setup.kinds:
+                done = {f.candidate.location for f in selected if f.candidate.kind == "signal_loss"}
+                fits += signal_loss_fits(objective, fixed, [p for p, _ in places(rep) if p not in done])
             best = min(fits, key=lambda f: f.rss)
             n_eff = effective_size(best.residual, lengths)
             rows = []
             for f in fits:
-                f.interval = intervals(f, len(f.residual), n_eff)
-                held_rss = sum(h.rss(fixed + f.effects) for h in held)
-                rows.append({"fit": f, "delta_bic": delta_bic(f.rss, rss_now, len(f.x), n_eff),
+                if f.realisation is None:
+                    f.interval = intervals(f, len(f.residual), n_eff)
+                held_rss = sum(h.rss(h.with_fit(f)) for h in held)
+                rows.append({"fit": f, "delta_bic": delta_bic(f.rss, rss_now, f.n_parameters, n_eff),
                              "held_out": held_rss / held_now if held_now > 0 else 1.0,
                              "gap_removed": 1 - f.rss / rss_now if rss_now > 0 else 0.0, "n_eff": n_eff})
             rows.sort(key=lambda r: r["delta_bic"])
@@ -149,13 +154,16 @@ class Diagnosis:
             ambiguous += _ambiguities(chosen, close, objective, fixed)
             selected.append(chosen["fit"])
             fixed = fixed + chosen["fit"].effects
+            for h in held:
+                h.fixed = h.with_fit(chosen["fit"])
             if chosen["fit"].nuisance_x is not None:
                 x = tuple(float(v) for v in chosen["fit"].nuisance_x)
                 lib.nuisance = dataclasses.replace(lib.nuisance, identity=x, starts=(x,))
-            rss_now, held_now = chosen["fit"].rss, sum(h.rss(fixed) for h in held)
+            rss_now, held_now = chosen["fit"].rss, sum(h.rss(h.fixed) for h in held)
             self.progress(f"selected {chosen['fit'].candidate.label} (delta BIC {chosen['delta_bic']:.1f})")
         self.progress("replaying the model with the selected effects")
-        after = {r.key: rep.closed_loop(r, fixed) for r in [record, *self.validation]} if selected else {}
+        realised = {record.key: fixed} | ({h.record.key: h.fixed for h in held} if self.validation else {})
+        after = {r.key: rep.closed_loop(r, realised[r.key]) for r in [record, *self.validation]} if selected else {}
         predictions = {(k, "before"): v for k, v in before.items()} | {(k, "after"): v for k, v in after.items()}
         summary = self._summary(lib, rounds, selected, ambiguous, predictions, channel_gaps, held_mask)
         summary["timings"] = {"total_s": time.perf_counter() - started, "evaluations": objective.evaluations}
@@ -222,10 +230,19 @@ class _HeldOut:
                  base: Prediction | None = None):
         self.replayer, self.record, self.scales, self.mask = replayer, record, sc, mask
         self.base = base if base is not None else replayer.cut(record)
+        self.fixed = Effects()  # the effects selected so far, realised on this record
+
+    def prediction(self, effects: Effects) -> Prediction:
+        return self.replayer.cut(self.record, effects, self.base) if effects.items else self.base
+
+    def with_fit(self, fit: Fit) -> Effects:
+        """The selected effects plus ``fit``'s, a random one realised anew on this record."""
+        if fit.realise is None:
+            return self.fixed + fit.effects
+        return self.fixed + fit.realise(self.record, self.prediction(self.fixed), self.mask)
 
     def rss(self, effects: Effects) -> float:
-        p = self.replayer.cut(self.record, effects, self.base) if effects.items else self.base
-        r = residuals(self.record, p, self.replayer.compared, self.scales, self.mask)
+        r = residuals(self.record, self.prediction(effects), self.replayer.compared, self.scales, self.mask)
         return float(r @ r)
 
 
@@ -241,7 +258,8 @@ def _candidate_row(row: dict, rank: int) -> dict:
                            for n, v, (lo, hi) in zip(f.candidate.names, f.x, iv)},
             "delta_bic": row["delta_bic"], "gap_removed": row["gap_removed"],
             "held_out_ratio": row["held_out"], "n_eff": row["n_eff"], "rank": rank, "rss": f.rss,
-            "evaluations": f.evaluations, "score": row["gap_removed"], "note": "",
+            "evaluations": f.evaluations, "score": row["gap_removed"],
+            "note": f"{f.events} events found in the calibration record" if f.realisation is not None else "",
             "refit": ({} if f.nuisance is None else
                       {n: float(v) for n, v in zip(f.nuisance.names, f.nuisance_x)})}
 
