@@ -558,7 +558,7 @@ def test_every_kind_builds_and_runs():
              "signal_loss": {"probability": 0.1, "rate": 1.0}, "quantisation": {"resolution": 0.1},
              "zoh": {"period": 0.1}, "saturation": {}, "first_order": {"time_constant": 0.1},
              "second_order": {"natural_frequency": 1.0, "damping_ratio": 0.7}, "drift": {"rate": 1.0, "std": 1.0},
-                 "hold": {"starts": [0.1], "durations": [0.05]}}
+                 "hold": {"starts": [0.1], "durations": [0.05]}, "profile": {"times": [0.0, 1.0], "values": [0.0, 1.0]}}
     assert set(valid) == set(PARAMETERS)
     for kind, params in valid.items():
         assert make_artefact(S(kind, params)).kind == kind
@@ -583,3 +583,10 @@ def test_hold_replays_the_events_of_a_signal_loss_realisation():
     assert np.array_equal(held, lost)
     with pytest.raises(ArtefactError, match="durations"):
         make_artefact(ArtefactSpec("hold", {"starts": [0.1, 0.2], "durations": [0.05]}))
+
+
+def test_profile_adds_the_interpolated_offset():
+    chain = ArtefactChain.from_specs([ArtefactSpec("profile", {"times": [0.1, 0.3], "values": [1.0, 3.0]})])
+    chain.reset(0.1, 5, 0, "c")
+    out = [chain.step(k, np.array([10.0, 20.0])) for k in range(6)]
+    assert np.allclose([o[0] for o in out], [11, 11, 12, 13, 13, 13]) and np.allclose(out[2], [12, 22])

@@ -97,6 +97,24 @@ class Drift(AdditiveBlock):
         return std * np.ascontiguousarray(np.array(d).T)
 
 
+class Profile(AdditiveBlock):
+    """``profile``: ``y_k = x_k + b(t_k)``, b linear between the samples (``times`` [s], increasing, and
+    ``values`` [signal unit]) and held outside them; the same offset on every component. Deterministic: a
+    drift's realisation estimated from a record, replayed."""
+
+    kind = "profile"
+
+    def __init__(self, times: np.ndarray, values: np.ndarray) -> None:
+        times, values = np.atleast_1d(times), np.atleast_1d(values)
+        require(times.shape == values.shape and times.size > 0, self.kind, "values", "one per time", values)
+        require(np.all(np.diff(times) > 0), self.kind, "times", "increasing", times)
+        self._times, self._values = times, values
+
+    def draw(self, dt: float, n_steps: int, width: int, seed: np.random.SeedSequence) -> np.ndarray:
+        b = np.interp(np.arange(n_steps + 1) * dt, self._times, self._values)
+        return np.repeat(b[:, None], width, axis=1)
+
+
 class Delay(ResampleBlock):
     """``delay``: ``y(t_k) = x(t_k - duration)``, duration [s] >= 0, any value (not only multiples of dt).
 
@@ -284,7 +302,7 @@ class SecondOrder(LinearBlock):
 _KINDS: dict[str, type[Block]] = {
     cls.kind: cls
     for cls in (Gain, Bias, Noise, Delay, SignalLoss, Hold, Quantisation, ZeroOrderHold, Saturation, FirstOrder,
-                SecondOrder, Drift)
+                SecondOrder, Drift, Profile)
 }
 
 

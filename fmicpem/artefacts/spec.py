@@ -19,6 +19,8 @@ second_order   natural_frequency [rad/s], damping_ratio [-]
 drift          rate [1/s] of the first-order Markov process, std [signal unit] (stationary)
 hold           starts [s], durations [s]: given signal-loss events (one realisation, e.g. estimated
                from a record): the output freezes as in signal_loss during each event
+profile        times [s], values [signal unit]: a given additive offset, linear between the
+               samples and held outside them (one realisation of a drift, e.g. estimated)
 =============  ==========================================================================
 
 The amplitude parameters listed in :data:`PER_COMPONENT` may also be given as a sequence with one value per
@@ -45,11 +47,12 @@ PARAMETERS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "second_order": (("natural_frequency", "damping_ratio"), ()),
     "drift": (("rate", "std"), ()),
     "hold": (("starts", "durations"), ()),
+    "profile": (("times", "values"), ()),
 }
 
 PER_COMPONENT: frozenset[str] = frozenset({"factor", "value", "variance", "resolution", "lower", "upper", "std"})
-#: Parameters that are lists of events (any length, shared by the components).
-EVENT_LISTS: frozenset[str] = frozenset({"starts", "durations"})
+#: Parameters that are lists of events or samples (any length, shared by the components).
+EVENT_LISTS: frozenset[str] = frozenset({"starts", "durations", "times", "values"})
 
 
 class ArtefactError(ValueError):

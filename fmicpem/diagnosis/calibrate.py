@@ -74,6 +74,7 @@ class Fit:
     realisation: Effects | None = None  # a random effect: its realisation found in the record
     realise: Callable[[Record, Prediction, np.ndarray | None], Effects] | None = None  # ... in another record
     events: int = 0  # number of random events in the realisation (each costs 2 parameters in the BIC)
+    delta_bic: float | None = None  # set by random effects whose criterion comes from their own likelihood
 
     @property
     def n_parameters(self) -> int:

@@ -25,7 +25,8 @@ STOCHASTIC = {
     "noise": "white noise only adds variance: it cannot reduce a residual and is part of the null model",
     "signal_loss": "looked for as hold events only where the cut replay predicts the logged output "
                    "(a replayed chain or a logged output; fmicpem.diagnosis.events)",
-    "drift": "a random realisation, not a deterministic effect: not calibrated by least squares",
+    "drift": "looked for (as a last resort, when no other effect is significant) only on replayed scalar "
+             "chains: an FMU output replayed open loop from logged inputs wanders by itself",
 }
 
 
@@ -132,8 +133,9 @@ def library(replayer: Replayer, record: Record) -> Library:
         peak = float(np.nanmax(np.abs(measured[0]))) or 1.0
         for kind in setup.kinds:
             place, _, target = location.partition(":")
-            if kind == "signal_loss" and (place == "output" or replayer.chain_of(target) is not None):
-                continue  # looked for as hold events (fmicpem.diagnosis.events)
+            last = place == "output" or replayer.chain_of(target) is not None
+            if (kind == "signal_loss" and last) or (kind == "drift" and place != "output" and last):
+                continue  # random effects, looked for by fmicpem.diagnosis.events
             if kind in STOCHASTIC:
                 skipped.append({"effect": kind, "location": location, "reason": STOCHASTIC[kind]})
                 continue

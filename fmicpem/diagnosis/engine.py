@@ -6,7 +6,8 @@ Decision rules (all stated in the report):
 - a candidate is *significant* when its BIC (on the effective sample size, :mod:`.calibrate`) is lower than
   the model's without it by more than ``BIC_MARGIN`` (10: "very strong" on Kass and Raftery's scale) and it
   lowers the held-out error (validation records, else the held-out tail of the record) by at least
-  ``HELD_OUT_GAIN`` (5 %). The second rule guards against flexible effects that fit the noise that logged
+  ``HELD_OUT_GAIN`` (5 %) of the held-out error of the model as given (so that effects added later must
+  still explain a share of the original gap, not of what is left of it). The second rule guards against flexible effects that fit the noise that logged
   driving signals carry into an open-loop replay (a quantiser's irregular cost can always find a step
   that lowers a noise-driven residual on the calibration record; it does not carry over);
 - among significant candidates within ``BIC_MARGIN`` of the best, the held-out error decides (unless it
@@ -30,7 +31,7 @@ import numpy as np
 from fmicpem.diagnosis.calibrate import Fit, Objective, calibrate, delta_bic, effective_size, intervals, screen
 from fmicpem.diagnosis.candidates import Library, library, places
 from fmicpem.diagnosis.effects import Effects
-from fmicpem.diagnosis.events import signal_loss_fits
+from fmicpem.diagnosis.events import drift_fits, signal_loss_fits
 from fmicpem.diagnosis.output import localisation
 from fmicpem.diagnosis.records import Record, read_record
 from fmicpem.diagnosis.replay import Prediction, Replayer, residuals, scales
@@ -111,7 +112,7 @@ class Diagnosis:
         ambiguous: list[dict] = []
         fixed = Effects()
         rss_now = objective.rss(fixed)
-        held_now = sum(h.rss(fixed) for h in held)
+        held_now = held_start = sum(h.rss(fixed) for h in held)
         lengths = _lengths(record, rep.compared, cal_mask)
         while len(selected) < MAX_EFFECTS:
             taken = {(f.candidate.kind, f.candidate.location) for f in selected}
@@ -132,19 +133,21 @@ class Diagnosis:
                 fits += signal_loss_fits(objective, fixed, [p for p, _ in places(rep) if p not in done])
             best = min(fits, key=lambda f: f.rss)
             n_eff = effective_size(best.residual, lengths)
-            rows = []
-            for f in fits:
-                if f.realisation is None:
-                    f.interval = intervals(f, len(f.residual), n_eff)
-                held_rss = sum(h.rss(h.with_fit(f)) for h in held)
-                rows.append({"fit": f, "delta_bic": delta_bic(f.rss, rss_now, f.n_parameters, n_eff),
-                             "held_out": held_rss / held_now if held_now > 0 else 1.0,
-                             "gap_removed": 1 - f.rss / rss_now if rss_now > 0 else 0.0, "n_eff": n_eff})
+            rows = [self._row(f, held, rss_now, held_now, n_eff) for f in fits]
             rows.sort(key=lambda r: r["delta_bic"])
             rounds.append(rows)
             if not selected:
                 first_fits = fits
-            significant = [r for r in rows if r["delta_bic"] < -BIC_MARGIN and r["held_out"] < 1 - HELD_OUT_GAIN]
+            def is_significant(r: dict) -> bool:
+                return r["delta_bic"] < -BIC_MARGIN and r["held_out"] < 1 - HELD_OUT_GAIN * held_start / held_now
+
+            significant = [r for r in rows if is_significant(r)]
+            if not significant and "drift" in self.setup.kinds:  # a random drift only for what nothing else explains
+                drifts = [self._row(f, held, rss_now, held_now, n_eff)
+                          for f in drift_fits(objective, fixed, [p for p, _ in places(rep)])]
+                rows += drifts
+                rows.sort(key=lambda r: r["delta_bic"])
+                significant = [r for r in drifts if is_significant(r)]
             if not significant:
                 break
             close = [r for r in significant if r["delta_bic"] < significant[0]["delta_bic"] + BIC_MARGIN]
@@ -169,6 +172,16 @@ class Diagnosis:
         summary["timings"] = {"total_s": time.perf_counter() - started, "evaluations": objective.evaluations}
         return DiagnosisResult(summary, selected, first_fits, predictions, [record, *self.validation], self.setup,
                                rep, held_mask)
+
+    @staticmethod
+    def _row(f: Fit, held: list[_HeldOut], rss_now: float, held_now: float, n_eff: float) -> dict:
+        """A calibrated candidate's statistics: delta BIC, held-out error ratio, share of the gap removed."""
+        if f.realisation is None:
+            f.interval = intervals(f, len(f.residual), n_eff)
+        held_rss = sum(h.rss(h.with_fit(f)) for h in held)
+        bic = f.delta_bic if f.delta_bic is not None else delta_bic(f.rss, rss_now, f.n_parameters, n_eff)
+        return {"fit": f, "delta_bic": bic, "held_out": held_rss / held_now if held_now > 0 else 1.0,
+                "gap_removed": 1 - f.rss / rss_now if rss_now > 0 else 0.0, "n_eff": n_eff}
 
     # ----- summary -----
     def _summary(self, lib: Library, rounds: list[list[dict]], selected: list[Fit], ambiguous: list[dict],
@@ -259,7 +272,8 @@ def _candidate_row(row: dict, rank: int) -> dict:
             "delta_bic": row["delta_bic"], "gap_removed": row["gap_removed"],
             "held_out_ratio": row["held_out"], "n_eff": row["n_eff"], "rank": rank, "rss": f.rss,
             "evaluations": f.evaluations, "score": row["gap_removed"],
-            "note": f"{f.events} events found in the calibration record" if f.realisation is not None else "",
+            "note": (f"{f.events} loss events found in the calibration record" if f.events else
+                     "realisation: the smoothed drift" if f.candidate.kind == "drift" else ""),
             "refit": ({} if f.nuisance is None else
                       {n: float(v) for n, v in zip(f.nuisance.names, f.nuisance_x)})}
 

@@ -22,6 +22,8 @@ from fmicpem.diagnosis.effects import Effect, Effects
 from fmicpem.diagnosis.records import Record, noise_level
 
 MAX_HOLD = 2.0  # longest loss looked for [s]
+MAX_DRIFT_RATE_STEPS = 0.1  # the fastest drift looked for decorrelates in ten steps (rate 0.1 / dt)
+WANDER_FACTOR = 3.0  # a drift must be this many times larger than the replay's own wander
 MAX_STEPS = 400  # ... and in steps (bounds the memory of the search: n x MAX_STEPS floats)
 
 
@@ -157,3 +159,120 @@ def signal_loss_fits(objective, fixed, locations: list[str]) -> list:  # noqa: A
         fit.events = len(holds.starts)
         fits.append(fit)
     return fits
+
+
+# ----- drift (dynamic bias) -----
+def _kalman(e: np.ndarray, keep: np.ndarray, a: float, q: float, r: float, smooth: bool = False):  # noqa: ANN202
+    """Log-likelihood of ``e = d + w`` (d: AR(1) d_k+1 = a d_k + N(0, q), stationary; w: N(0, r)) over the kept
+    samples, and with ``smooth`` the RTS-smoothed mean of d."""
+    n = len(e)
+    m, p = 0.0, q / max(1 - a * a, 1e-12)
+    loglik = 0.0
+    means, variances = np.empty(n), np.empty(n)
+    for k in range(n):
+        if keep[k]:
+            s = p + r
+            v = e[k] - m
+            loglik -= 0.5 * (np.log(2 * np.pi * s) + v * v / s)
+            g = p / s
+            m, p = m + g * v, (1 - g) * p
+        means[k], variances[k] = m, p
+        m, p = a * m, a * a * p + q
+    if not smooth:
+        return loglik, None
+    out = means.copy()
+    for k in range(n - 2, -1, -1):
+        pred = a * a * variances[k] + q
+        out[k] = means[k] + variances[k] * a / pred * (out[k + 1] - a * means[k])
+    return loglik, out
+
+
+def drift_fits(objective, fixed, locations: list[str], margin: float = 10.0) -> list:  # noqa: ANN001
+    """A :class:`~.calibrate.Fit` per replayed scalar chain whose residual a drift (first-order Markov bias,
+    rate and std) explains better than white noise by the BIC (likelihoods by a Kalman filter, the noise
+    variance fixed at the channel's noise level) and whose std exceeds ``WANDER_FACTOR`` times the RMS of
+    the replay's own wander there (:meth:`~.replay.Replayer.wander`: the slow error an open-loop replay from
+    noisy logs makes by itself, which would otherwise pass for a drift); its realisation is the smoothed
+    drift, replayed as a ``profile`` artefact, and found again on validation records with the fitted rate
+    and std."""
+    from scipy import optimize
+
+    from fmicpem.diagnosis.calibrate import Fit
+    from fmicpem.diagnosis.candidates import Candidate
+
+    fits = []
+    prediction = objective.prediction(fixed)
+    dt = objective.record.dt
+    wander = None
+    for location in locations:
+        signals = objective.last_stage(location)
+        if len(signals) != 1 or location.startswith("output:"):
+            continue  # a logged FMU output replayed open loop wanders by itself (integrated input noise)
+        (s,) = signals
+        if wander is None:
+            wander = objective.replayer.wander(objective.record, fixed)
+        scale = objective.scales[s]
+
+        def parts(record: Record, pred: dict, mask: np.ndarray | None, s=s, scale=scale):  # noqa: ANN202
+            m = record.signals[s]
+            keep = np.isfinite(m) & (True if mask is None else mask)
+            return np.where(keep, (m - pred[s]) / scale, 0.0), keep, (noise_level(m, dt) / scale) ** 2
+
+        e, keep, r = parts(objective.record, prediction, objective.mask)
+        if not r > 0:
+            continue
+        null = float(-0.5 * np.sum(keep * (np.log(2 * np.pi * r) + e ** 2 / r)))
+
+        slowest, fastest = np.log(0.1 / (len(e) * dt)), np.log(MAX_DRIFT_RATE_STEPS / dt)
+
+        def cost(z: np.ndarray) -> float:
+            z = np.array([np.clip(z[0], slowest, fastest), z[1]])  # a drift is slow: rate <= 0.1 / dt
+            a, std2 = np.exp(-np.exp(z[0]) * dt), np.exp(2 * z[1])
+            return -_kalman(e, keep, a, std2 * (1 - a * a), r)[0]
+
+        duration = len(e) * dt
+        z0 = np.array([np.log(1 / duration * 5), np.log(max(np.std(e[keep]), np.sqrt(r)))])
+        best = optimize.minimize(cost, z0, method="Nelder-Mead", options={"xatol": 1e-3, "fatol": 1e-2})
+        n = int(keep.sum())
+        d_bic = float(2 * (best.fun + null) + 2 * np.log(n))
+        if not d_bic < -margin:
+            continue
+        best.x[0] = np.clip(best.x[0], slowest, fastest)
+        rate, std = float(np.exp(best.x[0])), float(np.exp(best.x[1]))
+        floor = float(np.sqrt(np.mean(wander[s][keep] ** 2))) / scale
+        if not std > WANDER_FACTOR * floor:
+            continue  # no larger than the replay's own wander: not evidence of a drift
+
+        def realise(record: Record, pred: dict, mask: np.ndarray | None, rate=rate, std=std, parts=parts,
+                    location=location, scale=scale) -> Effects:
+            e, keep, r = parts(record, pred, mask)
+            a = np.exp(-rate * dt)
+            profile = _kalman(e, keep, a, std * std * (1 - a * a), r, smooth=True)[1] * scale
+            times = np.arange(len(e)) * record.dt
+            return Effects([Effect("profile", location, {"times": times.tolist(), "values": profile.tolist()})])
+
+        realisation = realise(objective.record, prediction, objective.mask)
+        candidate = Candidate("drift", location, ("rate", "std"), (0.0, 0.0), (np.inf, np.inf), None, ())
+        residual = objective.residuals(fixed + realisation)
+        fit = Fit(candidate, np.array([rate, std * scale]), float(residual @ residual), residual, None,
+                  realisation=realisation, realise=realise)
+        fit.delta_bic = d_bic
+        fit.interval = _log_interval(cost, best.x, np.array([rate, std * scale]))
+        fits.append(fit)
+    return fits
+
+
+def _log_interval(cost, z: np.ndarray, values: np.ndarray) -> np.ndarray:  # noqa: ANN001
+    """95 % intervals of parameters fitted on a log scale, from the numerical Hessian of ``cost`` there."""
+    h, k = 1e-2, len(z)
+    hess = np.empty((k, k))
+    f0 = cost(z)
+    for i in range(k):
+        for j in range(k):
+            ei, ej = np.eye(k)[i] * h, np.eye(k)[j] * h
+            hess[i, j] = (cost(z + ei + ej) - cost(z + ei) - cost(z + ej) + f0) / h ** 2
+    try:
+        sd = np.sqrt(np.clip(np.diag(np.linalg.inv(hess)), 0, None))
+    except np.linalg.LinAlgError:
+        return np.full((k, 2), np.nan)
+    return np.column_stack([values * np.exp(-1.96 * sd), values * np.exp(1.96 * sd)])

@@ -136,7 +136,7 @@ def denoise(values: np.ndarray, dt: float, margin: float = 3.0) -> tuple[np.ndar
     """A logged signal that drives a replay, with its measurement noise removed above its band.
 
     Noise on a driving signal passes through the model (errors in variables) and would favour effects that
-    happen to filter it. The white-noise floor is the median Welch PSD over the upper half of the spectrum,
+    happen to filter it. The white-noise floor is the mean Welch PSD over the upper half of the spectrum,
     the signal's band is where the PSD exceeds ten times that floor, and a zero-phase 4th-order Butterworth
     low-pass (scipy ``sosfiltfilt``) cuts at ``margin`` times the band's top (attenuation below 2e-4 inside
     the band). Returns the signal and the cut-off [Hz], or the signal unchanged and None when there is no
@@ -160,12 +160,14 @@ def denoise(values: np.ndarray, dt: float, margin: float = 3.0) -> tuple[np.ndar
 
 
 def _spectrum(values: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, float]:
-    """Welch PSD of the finite samples and its white-noise floor (median over the upper half of the band)."""
+    """Welch PSD of the finite samples and its white-noise floor: the mean over the upper half of the band (not
+    the median: with few segments averaged, Welch estimates scatter like chi-square with few degrees of
+    freedom, whose median is well below their mean)."""
     from scipy import signal
 
     v = values[np.isfinite(values)]
     f, psd = signal.welch(v, fs=1 / dt, nperseg=min(len(v), 4096))
-    return f, psd, float(np.median(psd[f > 0.25 / dt]))
+    return f, psd, float(np.mean(psd[f > 0.25 / dt]))
 
 
 def noise_level(values: np.ndarray, dt: float) -> float:

@@ -189,6 +189,25 @@ class Replayer:
                 prediction.update(self._replay_chain(system, chain, record, prediction))
         return self._outputs(record, prediction, effects)
 
+    def wander(self, record: Record, effects: Effects = Effects(), seed: int = 0) -> Prediction:
+        """How much the cut replay moves when its driving logs carry another realisation of their measurement
+        noise (white, each at its :func:`~.records.noise_level`, seeded): the replayed prediction with that
+        noise added to every logged driving signal, minus the prediction without it. An FMU replayed open loop
+        integrates the noise of its logged inputs, so its outputs wander slowly even when the model is right;
+        this is one realisation of that wander."""
+        from fmicpem.diagnosis.records import noise_level
+
+        rng = np.random.default_rng(seed)
+        drivers = self.inputs + [r for ch in self.cut_chains for r in ch.received]
+        noisy = copy.copy(record)
+        noisy.signals = dict(record.signals)
+        for s in drivers:
+            noisy.signals[s] = record.signals[s] + noise_level(record.signals[s], record.dt) * rng.standard_normal(
+                len(record.time))
+        noisy.notes = []
+        before, after = self.cut(record, effects), self.cut(noisy, effects)
+        return {s: after[s] - before[s] for s in self.compared}
+
     def _touches(self, effects: Effects, group: list[str]) -> bool:
         for e in effects.items:
             if e.place in ("component", "input") and e.target.split(".")[0] in group:
