@@ -149,3 +149,44 @@ def test_diagnosis_finds_the_delay_and_does_not_flag_a_clean_record(study, tmp_p
     clean_val = make_record(study, Effects(), tmp_path / "clean_val.csv", seed=4, rms=1.5, noise=0.01)
     s = Diagnosis(study, clean, [clean_val], channels=channels).run().summary
     assert not s["significant"] and s["verdict"].startswith("no significant gap")
+
+
+def _objective(study, path: Path) -> Objective:
+    setup = read_setup(study)
+    rep = Replayer(study, setup)
+    rec = read_record(path, setup.channels, study.settings.dt, inputs=rep.inputs)
+    return Objective(rep, rec, scales(rec, rep.compared))
+
+
+def test_signal_loss_events_are_found_and_their_parameters_estimated(study, tmp_path):
+    """A withheld loss process on the actuator (0.5 % per 5 ms step, mean 0.1 s): hold events are found on
+    the actuator chain only, they explain most of its residual, and the process parameters come out within
+    their intervals (the realisation has about 30 losses, so the intervals are wide)."""
+    from fmicpem.diagnosis.events import signal_loss_fits
+
+    loss = Effect("signal_loss", "chain:actuator", {"probability": 0.005, "rate": 10.0})
+    objective = _objective(study, make_record(study, Effects([loss]), tmp_path / "r.csv", seed=1, duration=30,
+                                              noise=0.01))
+    fits = signal_loss_fits(objective, Effects(), ["chain:actuator", "chain:sensor", "output:Sigma2.v"])
+    fit = min(fits, key=lambda f: f.rss)
+    assert fit.candidate.location == "chain:actuator", [(f.candidate.location, f.events) for f in fits]
+    assert fit.events >= 8 and fit.rss < 0.5 * objective.rss(Effects())
+    assert all(f.events <= 2 for f in fits if f is not fit), [(f.candidate.location, f.events) for f in fits]
+    (p_lo, p_hi), (r_lo, r_hi) = fit.interval
+    assert p_lo <= 0.005 <= p_hi and r_lo <= 10.0 <= r_hi
+
+
+def test_drift_is_estimated_and_a_clean_record_shows_none(study, tmp_path):
+    """A withheld first-order Markov drift of the force sensor (rate 0.2 1/s, std 0.1 N): found on the sensor
+    chain with rate and std within their intervals; on a record without it no drift is found anywhere."""
+    from fmicpem.diagnosis.events import drift_fits
+
+    drift = Effect("drift", "chain:sensor", {"rate": 0.2, "std": 0.1})
+    objective = _objective(study, make_record(study, Effects([drift]), tmp_path / "d.csv", seed=1, duration=30,
+                                              noise=0.01))
+    (fit,) = drift_fits(objective, Effects(), ["chain:actuator", "chain:sensor"])
+    assert fit.candidate.location == "chain:sensor" and fit.delta_bic < -100
+    (r_lo, r_hi), (s_lo, s_hi) = fit.interval
+    assert r_lo <= 0.2 <= r_hi and s_lo <= 0.1 <= s_hi
+    clean = _objective(study, make_record(study, Effects(), tmp_path / "c.csv", seed=3, duration=30, noise=0.01))
+    assert drift_fits(clean, Effects(), ["chain:actuator", "chain:sensor"]) == []
