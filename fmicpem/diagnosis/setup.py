@@ -26,12 +26,11 @@ connection's sent or received value, any FMU output) is *compared*.
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from fmicpem.study import Study
-from fmicpem.study.fields import StudyError, Table
+from fmicpem.study.fields import StudyError, Table, read_toml
 from fmicpem.system import parse_port
 
 CANDIDATE_KINDS = ("gain", "bias", "delay", "first_order", "second_order", "saturation", "quantisation", "zoh",
@@ -76,12 +75,7 @@ def read_setup(study: Study, channel_file: str | Path | None = None) -> Diagnosi
     StudyError naming the file and field of the first problem."""
     if channel_file is not None:
         path = Path(channel_file)
-        try:
-            raw = tomllib.loads(path.read_text())
-        except OSError as error:
-            raise StudyError(f"{path}: cannot read the channel file: {error.strerror}") from None
-        except tomllib.TOMLDecodeError as error:
-            raise StudyError(f"{path}: not valid TOML: {error}") from None
+        raw = read_toml(path, "channel file")
         if "diagnosis" not in raw:
             raise StudyError(f"{path}: no [diagnosis] table")
         raw = raw["diagnosis"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import tomllib
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -12,6 +13,16 @@ _NAMES = {bool: "a boolean", int: "an integer", float: "a number", str: "a strin
 
 class StudyError(ValueError):
     """An invalid study file or study use; the one-line message names the file and the field."""
+
+
+def read_toml(path: Path, what: str) -> dict:
+    """The TOML file ``path`` (a ``what``, e.g. "study file", for the message); StudyError if it cannot be read."""
+    try:
+        return tomllib.loads(path.read_text())
+    except OSError as error:
+        raise StudyError(f"{path}: cannot read the {what}: {error.strerror}") from None
+    except tomllib.TOMLDecodeError as error:
+        raise StudyError(f"{path}: not valid TOML: {error}") from None
 
 
 class Table:

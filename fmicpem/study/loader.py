@@ -57,14 +57,13 @@ Example (thesis Sec. 3.3, see ``models/oscillator/study.toml``)::
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 
 from fmicpem.fidelity import FidelityIndicator, Indicator, PowerMismatchIndicator, QoI, bond_sides
 from fmicpem.master import MasterSettings
 from fmicpem.study.analysis import read_analysis
 from fmicpem.study.excitation import Excitation, make_excitation
-from fmicpem.study.fields import StudyError, Table
+from fmicpem.study.fields import Table, read_toml
 from fmicpem.study.study import Study
 from fmicpem.study.theta import fmu_variables, read_theta
 from fmicpem.system import System, parse_port, read_ssd
@@ -74,13 +73,7 @@ from fmicpem.system.model import SystemDescriptionError
 def load_study(path: str | Path) -> Study:
     """Read and check a study file; :class:`StudyError` names the file and field of the first problem."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except OSError as error:
-        raise StudyError(f"{path}: cannot read the study file: {error.strerror}") from None
-    except tomllib.TOMLDecodeError as error:
-        raise StudyError(f"{path}: not valid TOML: {error}") from None
-    top = Table(data, "", path)
+    top = Table(read_toml(path, "study file"), "", path)
     system = _system(top, path)
     settings = top.table("settings")
     theta = tuple(_named(top, "theta", [read_theta(t, system) for t in top.tables("theta")]).values())
