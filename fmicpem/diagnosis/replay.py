@@ -5,10 +5,11 @@ Two ways to replay (``Replayer``):
 - :meth:`Replayer.closed_loop`: the whole co-simulated system driven by the measured inputs, as the test ran
   (gives the gap of every compared signal: "how far is the model from the test").
 - :meth:`Replayer.cut`: every connection whose received value was logged is cut there: its receiving FMU
-  input is driven by the measurement, and its chain is replayed on its own, from the sent value that the
-  replayed sending FMU produces, to predict the logged received value. (Not from the logged sent value: its
-  measurement noise would pass through the chain, and a delay between samples, which interpolates, would
-  then look better than the true one; the sending FMU's own output is compared with its log anyway.) Each FMU and each chain is
+  input is driven by the measurement, and its chain is replayed on its own, from the replayed sending
+  FMU's output (:meth:`Replayer.chain_input`: or from the denoised log of the sent value where that replay
+  wanders from its log), to predict the logged received value. (Not from the raw logged sent value: its
+  white noise through a delay between samples, which interpolates, would make a wrong delay look better
+  than the true one.) Each FMU and each chain is
   then compared with measurements at its own ports, so a mismatch is localised to a block; a candidate effect
   only needs the blocks it touches re-run. Components still coupled through connections whose received value
   is not logged are replayed together (a "group").
@@ -34,6 +35,7 @@ from fmicpem.master import CoSimulation, MasterSettings
 from fmicpem.study import Study
 from fmicpem.system.model import System
 
+WANDER_LIMIT = 3.0  # a replayed chain input this many times the log's noise level away from the log is not used
 PENALTY = 1e3  # residual (in units of the signal's RMS) of a sample the model could not produce
 
 Prediction = dict[str, np.ndarray]
@@ -64,7 +66,7 @@ class Replayer:
         cut = {name for ch in self.cut_chains for name in self._connections_of(ch)}
         self.cut_connections = cut
         self.groups = self._groups(cut)
-        self._drivers: dict[tuple[int, str], np.ndarray] = {}
+        self._drivers: dict[tuple, np.ndarray | bool] = {}  # denoised drivers and chain-input choices, per record
 
     # ----- structure -----
     def _is_input(self, signal: str) -> bool:
@@ -205,7 +207,11 @@ class Replayer:
             noisy.signals[s] = record.signals[s] + noise_level(record.signals[s], record.dt) * rng.standard_normal(
                 len(record.time))
         noisy.notes = []
-        before, after = self.cut(record, effects), self.cut(noisy, effects)
+        before = self.cut(record, effects)
+        for key, choice in list(self._drivers.items()):
+            if key[0] == id(record) and key[1] == "source":  # the same chain inputs as the record's replays
+                self._drivers[(id(noisy), *key[1:])] = choice
+        after = self.cut(noisy, effects)
         return {s: after[s] - before[s] for s in self.compared}
 
     def _touches(self, effects: Effects, group: list[str]) -> bool:
@@ -240,8 +246,30 @@ class Replayer:
                     excitation[r] = _Samples(self.driver(record, r))
         return self._run(sub, record, excitation, self._group_signals(group))
 
+    def chain_input(self, record: Record, signal: str, prediction: Prediction) -> np.ndarray:
+        """What a replayed chain is fed for its sent ``signal``: the replayed sending FMU's output, unless that
+        is logged and the replay wanders from the log by more than ``WANDER_LIMIT`` times the log's noise
+        level (an FMU replayed open loop from noisy logs, e.g. a lightly damped cable driven by measured
+        forces); then the denoised log. Decided once per record, on the first replay, so that the choice does
+        not flip between the evaluations of one calibration."""
+        from fmicpem.diagnosis.records import noise_level
+
+        key = (id(record), "source", signal)
+        if key not in self._drivers:
+            log = record.signals.get(signal)
+            use_log = False
+            if log is not None and np.isfinite(log).all() and np.isfinite(prediction[signal]).all():
+                noise = noise_level(log, record.dt)
+                wander = float(np.sqrt(np.mean((prediction[signal] - log) ** 2)))
+                use_log = noise > 0 and wander > WANDER_LIMIT * noise
+            self._drivers[key] = use_log
+            if use_log:
+                record.notes.append(f"chain input {signal}: its replay wanders from the log ({wander / noise:.1f} x "
+                                    "the noise level), the denoised log is used")
+        return self.driver(record, signal) if self._drivers[key] else prediction[signal]
+
     def _replay_chain(self, system: System, chain: CutChain, record: Record, prediction: Prediction) -> Prediction:
-        sent = np.column_stack([prediction[s] for s in chain.sent])
+        sent = np.column_stack([self.chain_input(record, s, prediction) for s in chain.sent])
         specs = system.chain(chain.name).artefacts if chain.name in {c.name for c in system.chains} else []
         if not np.isfinite(sent).all():
             return {r: np.full(len(record.time), np.nan) for r in chain.received}
