@@ -1,7 +1,8 @@
 """Calibration of candidate effects on a record, and the statistics that compare them.
 
 :class:`Objective` is the misfit of the model plus some effects: the stacked residuals
-``(prediction - measured) / RMS(measured)`` of every compared signal in the cut replay (see
+``(prediction - measured) / e`` of every compared signal in the cut replay, ``e`` its expected replay
+error (:func:`~.replay.error_scales`: noise and the replay's own wander; see
 :mod:`.replay`), over the calibration samples. :func:`calibrate` fits one candidate on top of already
 selected effects: the cost at its multi-start points, then a bounded least-squares refinement
 (scipy ``least_squares``, trust-region reflective) from the best two points, or a bounded scalar search

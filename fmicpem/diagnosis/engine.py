@@ -34,7 +34,7 @@ from fmicpem.diagnosis.effects import Effects
 from fmicpem.diagnosis.events import drift_fits, signal_loss_fits
 from fmicpem.diagnosis.output import localisation
 from fmicpem.diagnosis.records import Record, read_record
-from fmicpem.diagnosis.replay import Prediction, Replayer, residuals, scales
+from fmicpem.diagnosis.replay import Prediction, Replayer, error_scales, residuals
 from fmicpem.diagnosis.setup import DiagnosisSetup, read_setup
 from fmicpem.study import Study, load_study
 
@@ -97,7 +97,7 @@ class Diagnosis:
         started = time.perf_counter()
         rep, record = self.replayer, self.record
         cal_mask, held_mask = self._masks()
-        sc = scales(record, rep.compared)
+        sc = error_scales(rep, record)
         self.progress("replaying the model on the records")
         before = {r.key: rep.closed_loop(r) for r in [record, *self.validation]}
         objective = Objective(rep, record, sc, cal_mask)

@@ -309,6 +309,24 @@ def residuals(record: Record, prediction: Prediction, signals: Iterable[str], sc
     return np.concatenate(parts) if parts else np.empty(0)
 
 
+def error_scales(replayer: Replayer, record: Record, floor: float = 1e-3) -> dict[str, float]:
+    """The expected error of the cut replay of each compared signal when the model is right: the log's
+    measurement noise (:func:`~.records.noise_level`) and the replay's own wander (:meth:`Replayer.wander`)
+    added in quadrature, at least ``floor`` times the signal's RMS (a noise-free record). Dividing residuals
+    by it weights the channels as a weighted least-squares fit should: a channel whose replay wanders (an FMU
+    driven open loop by noisy logs) counts for less than one the model predicts to the noise."""
+    from fmicpem.diagnosis.records import noise_level
+
+    rms = scales(record, replayer.compared)
+    wander = replayer.wander(record)
+    out = {}
+    for s in replayer.compared:
+        w = wander[s][np.isfinite(wander[s])]
+        spread = float(np.hypot(noise_level(record.signals[s], record.dt), np.sqrt(np.mean(w ** 2)) if len(w) else 0))
+        out[s] = max(spread, floor * rms[s])
+    return out
+
+
 def scales(record: Record, signals: Iterable[str]) -> dict[str, float]:
     """RMS of each measured signal (1 where it is zero): the unit in which residuals are compared."""
     out = {}
