@@ -29,6 +29,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="TOML file with a [diagnosis] table to use instead of the study's")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="write diagnosis.json, figures and report.html here")
+    p.add_argument("--workers", type=int, default=1, metavar="N",
+                   help="processes that screen and calibrate candidates (same results for any N)")
     p.add_argument("--json", action="store_true", help="print diagnosis.json to stdout")
     add_quiet(p)
     p.set_defaults(func=run)
@@ -41,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     build_all()
     progress = None if args.quiet else (lambda message: print(f"diagnose: {message}", file=sys.stderr))
     summary = diagnose(args.study, args.measured, args.validate, out=args.out, channels=args.channels,
-                       progress=progress)
+                       workers=args.workers, progress=progress)
     if args.json:
         from fmicpem.diagnosis.output import _json_default
 

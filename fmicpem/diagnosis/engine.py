@@ -7,9 +7,10 @@ Decision rules (all stated in the report):
   the model's without it by more than ``BIC_MARGIN`` (10: "very strong" on Kass and Raftery's scale) and it
   lowers the held-out error (validation records, else the held-out tail of the record) by at least
   ``HELD_OUT_GAIN`` (5 %) of the held-out error of the model as given (so that effects added later must
-  still explain a share of the original gap, not of what is left of it). The second rule guards against flexible effects that fit the noise that logged
-  driving signals carry into an open-loop replay (a quantiser's irregular cost can always find a step
-  that lowers a noise-driven residual on the calibration record; it does not carry over);
+  still explain a share of the original gap, not of what is left of it). The second rule guards against
+  flexible effects that fit the noise that logged driving signals carry into an open-loop replay (a
+  quantiser's irregular cost can always find a step that lowers a noise-driven residual on the
+  calibration record; it does not carry over);
 - among significant candidates within ``BIC_MARGIN`` of the best, the held-out error decides (unless it
   agrees within ``HELD_OUT_TIE``, when the lower BIC, usually the simpler effect, is kept); they are
   reported as ambiguous, and as not separable by this excitation when their effects on the signals are
@@ -28,11 +29,12 @@ from pathlib import Path
 
 import numpy as np
 
-from fmicpem.diagnosis.calibrate import Fit, Objective, calibrate, delta_bic, effective_size, intervals, screen
+from fmicpem.diagnosis.calibrate import Fit, Objective, calibrate, delta_bic, effective_size, intervals
 from fmicpem.diagnosis.candidates import Library, library, places
 from fmicpem.diagnosis.effects import Effects
 from fmicpem.diagnosis.events import drift_fits, signal_loss_fits
 from fmicpem.diagnosis.output import localisation
+from fmicpem.diagnosis.parallel import Workers
 from fmicpem.diagnosis.records import Record, read_record
 from fmicpem.diagnosis.replay import Prediction, Replayer, error_scales, residuals
 from fmicpem.diagnosis.setup import DiagnosisSetup, read_setup
@@ -67,17 +69,19 @@ class DiagnosisResult:
 class Diagnosis:
     """Diagnose the gap between ``study``'s model and the ``measured`` record; ``validate``: records with
     another excitation for the held-out checks; ``channels``: a channel file overriding the study's
-    ``[diagnosis]`` table."""
+    ``[diagnosis]`` table; ``workers``: processes that screen and calibrate candidates (the results do not
+    depend on it)."""
 
     def __init__(self, study: Study | str | Path, measured: str | Path, validate: Sequence[str | Path] = (),
-                 channels: str | Path | None = None, progress: Progress | None = None):
+                 channels: str | Path | None = None, progress: Progress | None = None, workers: int = 1):
+        self.workers = workers
         self.study = study if isinstance(study, Study) else load_study(study)
         self.setup = read_setup(self.study, channels)
         self.replayer = Replayer(self.study, self.setup)
         dt = self.study.settings.dt
-        read = lambda p: read_record(p, self.setup.channels, dt, self.setup.time_column, self.replayer.inputs)  # noqa: E731
-        self.record = read(measured)
-        self.validation = [read(p) for p in validate]
+        columns, inputs = self.setup.channels, self.replayer.inputs
+        self.record = read_record(measured, columns, dt, self.setup.time_column, inputs)
+        self.validation = [read_record(p, columns, dt, self.setup.time_column, inputs) for p in validate]
         self.progress = progress or (lambda message: None)
 
     # ----- pieces -----
@@ -114,56 +118,57 @@ class Diagnosis:
         rss_now = objective.rss(fixed)
         held_now = held_start = sum(h.rss(fixed) for h in held)
         lengths = _lengths(record, rep.compared, cal_mask)
-        while len(selected) < MAX_EFFECTS:
-            taken = {(f.candidate.kind, f.candidate.location) for f in selected}
-            pool = [c for c in lib.candidates if (c.kind, c.location) not in taken]
-            screened = sorted(((screen(c, objective, fixed, rss_now), i, c) for i, c in enumerate(pool)),
-                              key=lambda item: item[:2])
-            shortlist = [c for _, _, c in screened[:SHORTLIST[bool(selected)]]]
-            self.progress(f"round {len(rounds) + 1}: calibrating {', '.join(c.label for c in shortlist)}")
-            nuisance = lib.nuisance
-            if nuisance is not None:  # the reference: the nuisance parameters re-tuned alone
-                alone = calibrate(nuisance, objective, fixed)
-                if alone.rss < rss_now:
-                    nuisance = dataclasses.replace(nuisance, identity=tuple(alone.x), starts=(tuple(alone.x),))
-                    rss_now, held_now = alone.rss, sum(h.rss(h.fixed + alone.effects) for h in held)
-            fits = [calibrate(c, objective, fixed, nuisance) for c in shortlist]
-            if "signal_loss" in self.setup.kinds:
-                done = {f.candidate.location for f in selected if f.candidate.kind == "signal_loss"}
-                fits += signal_loss_fits(objective, fixed, [p for p, _ in places(rep) if p not in done])
-            best = min(fits, key=lambda f: f.rss)
-            n_eff = effective_size(best.residual, lengths)
-            rows = [self._row(f, held, rss_now, held_now, n_eff) for f in fits]
-            rows.sort(key=lambda r: r["delta_bic"])
-            rounds.append(rows)
-            if not selected:
-                first_fits = fits
-            def is_significant(r: dict) -> bool:
-                return r["delta_bic"] < -BIC_MARGIN and r["held_out"] < 1 - HELD_OUT_GAIN * held_start / held_now
-
-            significant = [r for r in rows if is_significant(r)]
-            if not significant and "drift" in self.setup.kinds:  # a random drift only for what nothing else explains
-                drifts = [self._row(f, held, rss_now, held_now, n_eff)
-                          for f in drift_fits(objective, fixed, [p for p, _ in places(rep)])]
-                rows += drifts
+        with Workers(objective, self.workers) as workers:
+            while len(selected) < MAX_EFFECTS:
+                taken = {(f.candidate.kind, f.candidate.location) for f in selected}
+                pool = [c for c in lib.candidates if (c.kind, c.location) not in taken]
+                costs = workers.screen(pool, fixed, rss_now)
+                screened = sorted(((cost, i, c) for i, (cost, c) in enumerate(zip(costs, pool))), key=lambda x: x[:2])
+                shortlist = [c for _, _, c in screened[:SHORTLIST[bool(selected)]]]
+                self.progress(f"round {len(rounds) + 1}: calibrating {', '.join(c.label for c in shortlist)}")
+                nuisance = lib.nuisance
+                if nuisance is not None:  # the reference: the nuisance parameters re-tuned alone
+                    alone = calibrate(nuisance, objective, fixed)
+                    if alone.rss < rss_now:
+                        nuisance = dataclasses.replace(nuisance, identity=tuple(alone.x), starts=(tuple(alone.x),))
+                        rss_now, held_now = alone.rss, sum(h.rss(h.fixed + alone.effects) for h in held)
+                fits = workers.calibrate(shortlist, fixed, nuisance)
+                if "signal_loss" in self.setup.kinds:
+                    done = {f.candidate.location for f in selected if f.candidate.kind == "signal_loss"}
+                    fits += signal_loss_fits(objective, fixed, [p for p, _ in places(rep) if p not in done])
+                best = min(fits, key=lambda f: f.rss)
+                n_eff = effective_size(best.residual, lengths)
+                rows = [self._row(f, held, rss_now, held_now, n_eff) for f in fits]
                 rows.sort(key=lambda r: r["delta_bic"])
-                significant = [r for r in drifts if is_significant(r)]
-            if not significant:
-                break
-            close = [r for r in significant if r["delta_bic"] < significant[0]["delta_bic"] + BIC_MARGIN]
-            best_held = min(r["held_out"] for r in close)
-            chosen = min((r for r in close if r["held_out"] <= best_held * (1 + HELD_OUT_TIE)),
-                         key=lambda r: r["delta_bic"])
-            ambiguous += _ambiguities(chosen, close, objective, fixed)
-            selected.append(chosen["fit"])
-            fixed = fixed + chosen["fit"].effects
-            for h in held:
-                h.fixed = h.with_fit(chosen["fit"])
-            if chosen["fit"].nuisance_x is not None:
-                x = tuple(float(v) for v in chosen["fit"].nuisance_x)
-                lib.nuisance = dataclasses.replace(lib.nuisance, identity=x, starts=(x,))
-            rss_now, held_now = chosen["fit"].rss, sum(h.rss(h.fixed) for h in held)
-            self.progress(f"selected {chosen['fit'].candidate.label} (delta BIC {chosen['delta_bic']:.1f})")
+                rounds.append(rows)
+                if not selected:
+                    first_fits = fits
+                def is_significant(r: dict) -> bool:
+                    return r["delta_bic"] < -BIC_MARGIN and r["held_out"] < 1 - HELD_OUT_GAIN * held_start / held_now
+
+                significant = [r for r in rows if is_significant(r)]
+                if not significant and "drift" in self.setup.kinds:  # a drift only for what nothing else explains
+                    drifts = [self._row(f, held, rss_now, held_now, n_eff)
+                              for f in drift_fits(objective, fixed, [p for p, _ in places(rep)])]
+                    rows += drifts
+                    rows.sort(key=lambda r: r["delta_bic"])
+                    significant = [r for r in drifts if is_significant(r)]
+                if not significant:
+                    break
+                close = [r for r in significant if r["delta_bic"] < significant[0]["delta_bic"] + BIC_MARGIN]
+                best_held = min(r["held_out"] for r in close)
+                chosen = min((r for r in close if r["held_out"] <= best_held * (1 + HELD_OUT_TIE)),
+                             key=lambda r: r["delta_bic"])
+                ambiguous += _ambiguities(chosen, close, objective, fixed)
+                selected.append(chosen["fit"])
+                fixed = fixed + chosen["fit"].effects
+                for h in held:
+                    h.fixed = h.with_fit(chosen["fit"])
+                if chosen["fit"].nuisance_x is not None:
+                    x = tuple(float(v) for v in chosen["fit"].nuisance_x)
+                    lib.nuisance = dataclasses.replace(lib.nuisance, identity=x, starts=(x,))
+                rss_now, held_now = chosen["fit"].rss, sum(h.rss(h.fixed) for h in held)
+                self.progress(f"selected {chosen['fit'].candidate.label} (delta BIC {chosen['delta_bic']:.1f})")
         self.progress("replaying the model with the selected effects")
         realised = {record.key: fixed} | ({h.record.key: h.fixed for h in held} if self.validation else {})
         after = {r.key: rep.closed_loop(r, realised[r.key]) for r in [record, *self.validation]} if selected else {}
@@ -310,7 +315,7 @@ def diagnose(study: Study | str | Path, measured: str | Path, validate: Sequence
              progress: Progress | None = None) -> dict:
     """Run a :class:`Diagnosis` and return its summary; with ``out`` also write diagnosis.json, the figures
     and report.html there (see :func:`fmicpem.diagnosis.output.write_outputs`)."""
-    result = Diagnosis(study, measured, validate, channels, progress).run()
+    result = Diagnosis(study, measured, validate, channels, progress, workers).run()
     if out is not None:
         from fmicpem.diagnosis.output import write_outputs
 

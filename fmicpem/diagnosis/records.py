@@ -12,6 +12,7 @@ non-increasing time column, an input channel with a longer gap, a record shorter
 from __future__ import annotations
 
 import importlib.util
+import uuid
 from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,6 +36,7 @@ class Record:
     signals: dict[str, np.ndarray]
     columns: dict[str, str] = field(default_factory=dict)  # model signal -> logged column
     notes: list[str] = field(default_factory=list)
+    token: str = field(default_factory=lambda: uuid.uuid4().hex)  # identifies it in caches, across processes
 
     @property
     def dt(self) -> float:

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import uuid
 import warnings
 from collections.abc import Iterable
 
@@ -123,7 +124,7 @@ class Replayer:
     # ----- replays -----
     def driver(self, record: Record, signal: str) -> np.ndarray:
         """A logged signal that drives a replay, denoised (:func:`~.records.denoise`; cached per record)."""
-        key = (id(record), signal)
+        key = (record.token, signal)
         if key not in self._drivers:
             values, cutoff = denoise(record.signals[signal], record.dt)
             if cutoff is not None:
@@ -207,10 +208,11 @@ class Replayer:
             noisy.signals[s] = record.signals[s] + noise_level(record.signals[s], record.dt) * rng.standard_normal(
                 len(record.time))
         noisy.notes = []
+        noisy.token = uuid.uuid4().hex
         before = self.cut(record, effects)
         for key, choice in list(self._drivers.items()):
-            if key[0] == id(record) and key[1] == "source":  # the same chain inputs as the record's replays
-                self._drivers[(id(noisy), *key[1:])] = choice
+            if key[0] == record.token and key[1] == "source":  # the same chain inputs as the record's replays
+                self._drivers[(noisy.token, *key[1:])] = choice
         after = self.cut(noisy, effects)
         return {s: after[s] - before[s] for s in self.compared}
 
@@ -254,7 +256,7 @@ class Replayer:
         not flip between the evaluations of one calibration."""
         from fmicpem.diagnosis.records import noise_level
 
-        key = (id(record), "source", signal)
+        key = (record.token, "source", signal)
         if key not in self._drivers:
             log = record.signals.get(signal)
             use_log = False
