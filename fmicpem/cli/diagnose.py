@@ -30,7 +30,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="write diagnosis.json, figures and report.html here")
     p.add_argument("--workers", type=int, default=1, metavar="N",
-                   help="processes that screen and calibrate candidates (same results for any N)")
+                   help="processes that screen and calibrate candidates (same results for any N; see "
+                        "docs/diagnosis.md for its measured speed-up)")
     p.add_argument("--json", action="store_true", help="print diagnosis.json to stdout")
     add_quiet(p)
     p.set_defaults(func=run)
