@@ -5,6 +5,10 @@ A local process pool (spawned, one BLAS thread each, as the study executors star
 :class:`~.calibrate.Objective` at start-up, so that a task carries only a candidate and the effects fixed
 so far. Each task is the same computation as in one process, so the results do not depend on the number of
 workers. With one worker everything runs in the calling process.
+
+Set ``OMP_NUM_THREADS=1`` before OpenTURNS is imported in a process that uses several workers (``fmicpem
+diagnose --workers N`` does): its OpenMP threads spin in the waiting process and, on a 2-core machine, took
+a core from the workers (2 workers were then no faster than 1; with it, 1.4x on one screening round).
 """
 
 from __future__ import annotations
