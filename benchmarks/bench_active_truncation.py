@@ -22,10 +22,9 @@ import warnings
 
 import fmpy
 
-from fmicpem.examples.active_truncation import LAMBDA, signal_loss_theta, study_path
-from fmicpem.fmu import build_all
+from fmicpem.examples.active_truncation import LAMBDA, load_truncation_study, signal_loss_theta
 from fmicpem.scaling import to_full
-from fmicpem.study import Study, load_study
+from fmicpem.study import Study
 
 
 def median_sample(study: Study) -> dict[str, float]:
@@ -44,10 +43,7 @@ def main() -> None:
     parser.add_argument("--stop-time", type=float, default=None, help="duration T [s] (default: the study's)")
     args = parser.parse_args()
     warnings.simplefilter("ignore")
-    build_all()
-    study = load_study(study_path(args.alpha))
-    if args.stop_time is not None:
-        study = study.with_settings(t_end=args.stop_time)
+    study = load_truncation_study(args.alpha, args.stop_time)
     t_end = study.settings.t_end
     print(f"# Active truncation benchmark, alpha = {args.alpha}, T = {t_end:g} s "
           f"({platform.processor() or platform.machine()}, Python {platform.python_version()}, fmpy {fmpy.__version__})\n")

@@ -19,9 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from fmicpem.convergence import SWEEPS, ConvergenceStudy
-from fmicpem.examples.active_truncation import study_path
-from fmicpem.fmu import build_all
-from fmicpem.study import load_study
+from fmicpem.examples.active_truncation import load_truncation_study
 
 # phi values of the alpha = 0.8 study to check (3.13) against: (label, {indicator: phi})
 FIDELITY = [
@@ -42,10 +40,7 @@ def main() -> None:
     parser.add_argument("--figure", type=Path, metavar="PNG", help="also write the Fig. 4.8-like plot")
     args = parser.parse_args()
     warnings.simplefilter("ignore")
-    build_all()
-    study = load_study(study_path(args.alpha))
-    if args.stop_time is not None:
-        study = study.with_settings(t_end=args.stop_time)
+    study = load_truncation_study(args.alpha, args.stop_time)
     started = time.perf_counter()
     result = ConvergenceStudy(study).run()
     total = time.perf_counter() - started

@@ -162,10 +162,8 @@ def _value(replayer: Replayer, p: ParameterRange) -> float:
     return float(variables[p.variable].start)
 
 
-def nuisance_candidate(replayer: Replayer, ranges: list[ParameterRange],
-                       current: dict[str, float] | None = None) -> Candidate:
-    """The re-tuned parameters as one candidate whose identity is their current value (``current``, else the
-    model's)."""
-    values = tuple((current or {}).get(p.variable, _value(replayer, p)) for p in ranges)
+def nuisance_candidate(replayer: Replayer, ranges: list[ParameterRange]) -> Candidate:
+    """The re-tuned parameters as one candidate whose identity is their value in the model."""
+    values = tuple(_value(replayer, p) for p in ranges)
     return Candidate("parameter", f"component:{ranges[0].component}", tuple(p.variable for p in ranges),
                      tuple(p.lower for p in ranges), tuple(p.upper for p in ranges), values, (values,))

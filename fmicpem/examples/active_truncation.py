@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from fmicpem.artefacts import ArtefactSpec
-from fmicpem.fmu import fmu_path
+from fmicpem.fmu import build_all, fmu_path
 from fmicpem.fmu.instance import FMUInstance
 from fmicpem.master import CoSimulationResult
 from fmicpem.scaling import to_full
@@ -127,6 +127,14 @@ def write_models(folder: Path) -> list[Path]:
 def study_path(alpha: float) -> Path:
     """The shipped study file of truncation ratio ``alpha`` (Table 5.1 artefacts, docs/active_truncation.md)."""
     return Path(__file__).resolve().parents[2] / "models" / "active_truncation" / f"study_alpha_{alpha}.toml"
+
+
+def load_truncation_study(alpha: float, stop_time: float | None = None) -> Study:
+    """The shipped study of truncation ratio ``alpha`` (FMUs built first), optionally with another duration
+    T [s] (``stop_time``; None keeps the study's)."""
+    build_all()
+    study = load_study(study_path(alpha))
+    return study if stop_time is None else study.with_settings(t_end=stop_time)
 
 
 def signal_loss_theta(study: Study, reading: str = "per step", probability: float = 0.01,
