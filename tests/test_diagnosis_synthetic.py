@@ -19,7 +19,7 @@ from fmicpem.diagnosis.effects import Effect, Effects
 from fmicpem.diagnosis.synthetic import (ACTIVE_TRUNCATION, CASES, OSCILLATOR, SyntheticError,
                                          TARGETS, Variant, case, generate_record, score_case, suite_totals)
 from fmicpem.master import CoSimulation
-from fmicpem.study import load_study
+from fmicpem.study import ExcitationSum, load_study, make_excitation
 
 SHORT = 10.0  # record length of the fast tests [s] (2000 steps of 5 ms)
 
@@ -91,6 +91,16 @@ def test_input_channel_effect_acts_on_the_fmu_but_not_on_the_logged_excitation(s
     for column in ("force_reading", "velocity_command", "actuator_velocity", "velocity_m2"):
         np.testing.assert_allclose(record[column], bigger[column], rtol=1e-9, atol=1e-12, err_msg=column)
         assert not np.allclose(record[column], nominal[column], rtol=1e-3)
+
+
+def test_a_variant_changes_the_multisine_terms_of_a_sum_of_entries(study):
+    """An input excited by a constant plus a multisine (two [[excitation]] entries): the variant re-seeds and
+    scales the multisine term and keeps the constant."""
+    offset = make_excitation("constant", {"value": 2.0})
+    load = make_excitation("multisine", {"rms": 1.0, "f0": 0.1, "f1": 1.0, "period": 10.0, "seed": 1})
+    summed = dataclasses.replace(study, excitation={"Sigma2.F": ExcitationSum((offset, load))})
+    varied = Variant(seed_offset=3, scale=2.0).excitation(summed)["Sigma2.F"]
+    assert varied.terms == (offset, make_excitation("multisine", {**load.params, "seed": 4, "rms": 2.0}))
 
 
 def test_input_effect_delays_what_the_fmu_receives(study, nominal, tmp_path):

@@ -1,5 +1,5 @@
-"""Study files: the thesis Sec. 3.3 study as encoded, its system file, theta mapping, excitation, the emulated
-reference, unstable runs, and one-line errors naming file and field."""
+"""Study files: the thesis Sec. 3.3 study as encoded, its system file, theta mapping, excitation (repeated entries
+add up), the emulated reference, unstable runs, and one-line errors naming file and field."""
 
 import importlib.util
 import math
@@ -13,7 +13,8 @@ import pytest
 from fmicpem.artefacts import ArtefactSpec
 from fmicpem.fidelity import GAMMA2_CAP, PHI_CAP, PHI_MIN, bond_powers
 from fmicpem.fmu import build_all
-from fmicpem.study import StudyError, ThetaParameter, load_study, make_excitation, parse_excitation
+from fmicpem.study import (Excitation, ExcitationSum, StudyError, ThetaParameter, load_study, make_excitation,
+                           parse_excitation)
 from fmicpem.study.distributions import Distribution
 from fmicpem.system import ChainSpec, Component, System, read_ssd
 
@@ -180,3 +181,21 @@ def test_a_theta_on_an_fmu_parameter_keeps_its_nominal_value_in_the_emulated_sys
     assert study.artefact_system([1, 0, 1, 0, 1.07]).component("Sigma2").parameters["k"] == 1.07
     assert study.emulated_system().component("Sigma2").parameters["k"] == 1.0
     assert math.isclose(study.distribution().getMarginal(4).getMean()[0], 1.0)
+
+
+def test_repeated_excitation_entries_on_one_input_add_up(tmp_path):
+    """A second [[excitation]] on Sigma2.F (a sine) adds to the unit step: tau = step + sine, as both functions
+    evaluated directly, and the co-simulation receives that sum; an input named once keeps its own function."""
+    extra = ('\n[[excitation]]\ninput = "Sigma2.F"\nkind = "sine"\namplitude = 0.5\nfrequency = 0.25\n'
+             'offset = -0.2\n')
+    study = load_study(write_study(tmp_path, lambda s: s.replace("[[qoi]]", extra + "\n[[qoi]]", 1)))
+    step = make_excitation("step", {"value": 1.0})
+    sine = make_excitation("sine", {"amplitude": 0.5, "frequency": 0.25, "offset": -0.2})
+    tau = study.excitation["Sigma2.F"]
+    assert isinstance(tau, ExcitationSum) and tau.terms == (step, sine) and list(study.excitation) == ["Sigma2.F"]
+    t = np.linspace(0.0, 10.0, 1001)
+    np.testing.assert_array_equal(tau(t), step(t) + sine(t))
+    assert not np.allclose(tau(t), step(t)) and not np.allclose(tau(t), sine(t))
+    run = study.with_settings(t_end=0.5).emulated_result()
+    np.testing.assert_array_equal(run["Sigma2.F"], step(run.time) + sine(run.time))
+    assert isinstance(load_study(write_study(tmp_path, lambda s: s)).excitation["Sigma2.F"], Excitation)

@@ -39,7 +39,7 @@ import pandas as pd
 from fmicpem.diagnosis.effects import Effect, Effects
 from fmicpem.master import CoSimulation
 from fmicpem.study import Study, load_study
-from fmicpem.study.excitation import Excitation, make_excitation
+from fmicpem.study.excitation import Excitation, ExcitationSum, make_excitation
 
 REPO = Path(__file__).resolve().parents[2]
 OSCILLATOR = REPO / "models" / "oscillator" / "diagnose.toml"
@@ -93,8 +93,8 @@ def channel_noise(values: np.ndarray, noise: float, seed: int, column: str) -> n
 
 
 def generate_record(study: Study, effects: Effects, path: Path | str, *,
-                    excitation: Mapping[str, Excitation] | None = None, noise: float = 0.01, seed: int = 0,
-                    duration: float | None = None, realisation_seed: int | None = None) -> Path:
+                    excitation: Mapping[str, Excitation | ExcitationSum] | None = None, noise: float = 0.01,
+                    seed: int = 0, duration: float | None = None, realisation_seed: int | None = None) -> Path:
     """Write a synthetic measured record of ``study`` with ``effects`` injected and return its path.
 
     study: a study with a ``[diagnosis]`` table (its nominal theta is simulated: ``study.artefact_system``);
@@ -193,23 +193,25 @@ def describe(effects: Effects) -> str:
 
 @dataclass(frozen=True)
 class Variant:
-    """A variant of the study's excitation: every multisine input gets its seed + ``seed_offset`` and its rms
-    times ``scale`` (other kinds are kept). The calibration record uses one variant, the validation record
-    another (a new realisation of the broadband load at another amplitude)."""
+    """A variant of the study's excitation: every multisine (also a term of a sum of entries on one input) gets
+    its seed + ``seed_offset`` and its rms times ``scale`` (other kinds are kept). The calibration record uses
+    one variant, the validation record another (a new realisation of the broadband load at another amplitude)."""
 
     seed_offset: int = 0
     scale: float = 1.0
 
-    def excitation(self, study: Study) -> dict[str, Excitation]:
+    def excitation(self, study: Study) -> dict[str, Excitation | ExcitationSum]:
         """{"comp.input": tau} of ``study`` changed as described above."""
-        out = {}
-        for name, exc in study.excitation.items():
-            if exc.kind == "multisine":
-                params = dict(exc.params, seed=float(int(exc.params["seed"]) + self.seed_offset),
-                              rms=float(exc.params["rms"]) * self.scale)
-                exc = make_excitation("multisine", params)
-            out[name] = exc
-        return out
+        return {name: self._vary(exc) for name, exc in study.excitation.items()}
+
+    def _vary(self, exc: Excitation | ExcitationSum) -> Excitation | ExcitationSum:
+        if exc.kind == "sum":
+            return ExcitationSum(tuple(self._vary(term) for term in exc.terms))
+        if exc.kind != "multisine":
+            return exc
+        params = dict(exc.params, seed=float(int(exc.params["seed"]) + self.seed_offset),
+                      rms=float(exc.params["rms"]) * self.scale)
+        return make_excitation("multisine", params)
 
 
 @dataclass(frozen=True)

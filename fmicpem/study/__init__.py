@@ -6,11 +6,11 @@ distributions, the excitation, the QoIs and indicators, the admissible fidelity 
 """
 
 from fmicpem.study.distributions import Distribution, joint_distribution
-from fmicpem.study.excitation import Excitation, make_excitation, parse_excitation
+from fmicpem.study.excitation import Excitation, ExcitationSum, make_excitation, parse_excitation
 from fmicpem.study.fields import StudyError
 from fmicpem.study.loader import load_study
 from fmicpem.study.study import Study
 from fmicpem.study.theta import ThetaParameter
 
-__all__ = ["Distribution", "Excitation", "Study", "StudyError", "ThetaParameter", "joint_distribution",
-           "load_study", "make_excitation", "parse_excitation"]
+__all__ = ["Distribution", "Excitation", "ExcitationSum", "Study", "StudyError", "ThetaParameter",
+           "joint_distribution", "load_study", "make_excitation", "parse_excitation"]

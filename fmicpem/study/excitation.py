@@ -30,14 +30,21 @@ rate, angle_b(t) = angle_b + angle_rate_b t; ``axis`` picks the component: "x" (
 entries (x and z) with the same parameters make one vector load, e.g. the characteristic load tau(t) of
 thesis Sec. 4.1.3 (low-frequency band along the static top direction, wave-frequency band turning).
 
+Several excitations of one input add up: :func:`add_up` turns the study file's ``[[excitation]]`` entries,
+in file order, into one function per input, an :class:`ExcitationSum` where an input is named more than once
+(e.g. a static offset ``constant`` plus a ``chirp``, or two sweeps in different bands); its value is the sum of
+the entries' values, in the input's unit.
+
 A ``file`` is relative to ``base_dir`` (the study file's folder). The text form ``KIND:key=value,...`` (e.g.
 ``step:value=1``, ``sine:amplitude=2,frequency=0.1``) is parsed by :func:`parse_excitation`.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import pandas as pd
@@ -80,6 +87,29 @@ class Excitation:
         if self.kind == "multisine":
             return multisine(t, p["rms"], p["f0"], p["f1"], p["period"], int(p["seed"]))
         return np.interp(t, *self.samples)
+
+
+@dataclass(frozen=True)
+class ExcitationSum:
+    """tau(t) = the sum of ``terms``' values (repeated entries on one input, in file order); t in s."""
+
+    terms: tuple[Excitation, ...]
+    kind: ClassVar[str] = "sum"
+
+    def __call__(self, t: np.ndarray) -> np.ndarray:
+        total = self.terms[0](t)
+        for term in self.terms[1:]:
+            total = total + term(t)
+        return total
+
+
+def add_up(entries: Iterable[tuple[str, Excitation]]) -> dict[str, Excitation | ExcitationSum]:
+    """``{input: tau}`` of ``(input, excitation)`` pairs: an input named once keeps its excitation, an input
+    named several times gets the :class:`ExcitationSum` of its entries (in the order given)."""
+    grouped: dict[str, list[Excitation]] = {}
+    for port, excitation in entries:
+        grouped.setdefault(port, []).append(excitation)
+    return {port: terms[0] if len(terms) == 1 else ExcitationSum(tuple(terms)) for port, terms in grouped.items()}
 
 
 def multisine(t: np.ndarray, rms: float, f0: float, f1: float, period: float, seed: int) -> np.ndarray:

@@ -27,10 +27,10 @@ Example (thesis Sec. 3.3, see ``models/oscillator/study.toml``)::
     distribution = { kind = "normal", mu = 1.0, sigma = 0.005 }   # or kind = "uniform", a, b
     nominal = 1.0                         # artefact-free value
 
-    [[excitation]]
+    [[excitation]]                        # entries naming the same input add up
     input = "Sigma2.F"                    # "component.input"
-    kind = "step"                         # constant | step | sine | csv, see fmicpem.study.excitation
-    value = 1.0
+    kind = "step"                         # constant | step | sine | chirp | multisine | csv, see
+    value = 1.0                           #   fmicpem.study.excitation
 
     [[qoi]]
     name = "V2"
@@ -62,7 +62,7 @@ from pathlib import Path
 from fmicpem.fidelity import FidelityIndicator, Indicator, PowerMismatchIndicator, QoI, bond_sides
 from fmicpem.master import MasterSettings
 from fmicpem.study.analysis import read_analysis
-from fmicpem.study.excitation import Excitation, make_excitation
+from fmicpem.study.excitation import Excitation, ExcitationSum, add_up, make_excitation
 from fmicpem.study.fields import Table, read_toml
 from fmicpem.study.study import Study
 from fmicpem.study.theta import fmu_variables, read_theta
@@ -77,7 +77,7 @@ def load_study(path: str | Path) -> Study:
     system = _system(top, path)
     settings = top.table("settings")
     theta = tuple(_named(top, "theta", [read_theta(t, system) for t in top.tables("theta")]).values())
-    excitation = dict(_excitation(t, system, path.parent) for t in top.tables("excitation", []))
+    excitation = add_up(_excitation(t, system, path.parent) for t in top.tables("excitation", []))
     recorded = _columns(system, excitation)
     qois = _named(top, "qoi", [_qoi(t, system, recorded) for t in top.tables("qoi")])
     indicators = _named(top, "indicator", [_indicator(t, system, qois) for t in top.tables("indicator")])
@@ -139,7 +139,7 @@ def _excitation(table: Table, system: System, base_dir: Path) -> tuple[str, Exci
     return port, excitation
 
 
-def _columns(system: System, excitation: dict[str, Excitation]) -> set[str]:
+def _columns(system: System, excitation: dict[str, Excitation | ExcitationSum]) -> set[str]:
     """Signals recorded without asking: both ports of every connection, and the excited inputs."""
     return {f"{p[0]}.{p[1]}" for c in system.connections for p in (c.start, c.end)} | set(excitation)
 

@@ -20,7 +20,7 @@ from fmicpem.fidelity import Indicator, IndicatorValue
 from fmicpem.master import CoSimulation, CoSimulationResult, MasterSettings
 from fmicpem.study.analysis import AnalysisSettings
 from fmicpem.study.distributions import joint_distribution
-from fmicpem.study.excitation import Excitation
+from fmicpem.study.excitation import Excitation, ExcitationSum
 from fmicpem.study.fields import StudyError
 from fmicpem.study.theta import ThetaParameter
 from fmicpem.system.model import System
@@ -34,7 +34,7 @@ class Study:
 
     system: System
     theta: tuple[ThetaParameter, ...]
-    excitation: dict[str, Excitation]
+    excitation: dict[str, Excitation | ExcitationSum]  # repeated entries on one input add up
     indicators: dict[str, Indicator]
     settings: MasterSettings
     phi_adm: float
