@@ -1,6 +1,7 @@
-"""Study files: the thesis Sec. 3.3 study as encoded, its system file, theta mapping, excitation (repeated entries
-add up), the emulated reference, unstable runs, and one-line errors naming file and field."""
+"""Study files: the thesis Sec. 3.3 study as encoded, its system file, theta mapping and scale, excitation (repeated
+entries add up), the emulated reference, unstable runs, and one-line errors naming file and field."""
 
+import dataclasses
 import importlib.util
 import math
 import pickle
@@ -162,6 +163,10 @@ def write_study(tmp_path: Path, edit) -> Path:
     (lambda s: s.replace('bond = "interface"', 'bond = "face"', 1), "indicator[1].bond", "no bond 'face'"),
     (lambda s: s.replace("phi_adm = 0.70", "", 1), "reliability.phi_adm", "missing"),
     (lambda s: s.replace("stop_time = 100.0", "stop_time = 1.0005", 1), "settings", "not a positive multiple"),
+    (lambda s: s.replace("nominal = 1.0", "nominal = 1.0\nscale = 0.0", 1), "theta[0].scale", "finite non-zero"),
+    (lambda s: s.replace("nominal = 0.0", "nominal = 0.0\nscale = inf", 1), "theta[1].scale", "got inf"),
+    (lambda s: s.replace("nominal = 1.0", "nominal = 1.0\nscale = nan", 1), "theta[0].scale", "got nan"),
+    (lambda s: s.replace("nominal = 1.0", 'nominal = 1.0\nscale = "x"', 1), "theta[0].scale", "must be a number"),
 ])
 def test_study_file_errors_name_the_file_and_the_field(tmp_path, edit, field, message):
     """Missing fields, typos and theta targets that map to nothing raise one line 'file: field: message'."""
@@ -199,3 +204,23 @@ def test_repeated_excitation_entries_on_one_input_add_up(tmp_path):
     run = study.with_settings(t_end=0.5).emulated_result()
     np.testing.assert_array_equal(run["Sigma2.F"], step(run.time) + sine(run.time))
     assert isinstance(load_study(write_study(tmp_path, lambda s: s)).excitation["Sigma2.F"], Excitation)
+
+
+def test_theta_scale_multiplies_what_the_system_receives(tmp_path):
+    """scale = 1e-3 on tau_s: theta (and distribution, nominal) in ms, the delay artefact gets seconds; the
+    emulated system gets scale x nominal; the default scale 1 passes theta unchanged."""
+    study = load_study(write_study(tmp_path, lambda s: s.replace(
+        "distribution = { kind = \"uniform\", a = 0.0, b = 0.020 }\nnominal = 0.0",
+        "distribution = { kind = \"uniform\", a = 0.0, b = 20.0 }\nnominal = 0.0\nscale = 1e-3", 1)))
+    assert [p.scale for p in study.theta] == [1.0, 1e-3, 1.0, 1.0]
+    assert study.theta[1].target == "chain 'sensor' artefact 1.duration x 0.001"
+    assert study.distribution().getMarginal(1).getRange().getUpperBound()[0] == 20.0
+    system = study.artefact_system([0.99, 18.0, 0.993, 0.017])
+    assert system.chain("sensor").artefacts[1].params == {"duration": 18.0 * 1e-3}
+    assert system.chain("sensor").artefacts[0].params == {"factor": 0.99}
+    assert system.chain("actuator").artefacts[1].params == {"duration": 0.017}
+    component = ThetaParameter("k2", Distribution("uniform", {"a": 90.0, "b": 110.0}), 100.0, "k",
+                               component="Sigma2", scale=0.01)
+    twin = dataclasses.replace(study, theta=(*study.theta, component))
+    assert twin.emulated_system().component("Sigma2").parameters["k"] == 1.0
+    assert twin.artefact_system([1, 0, 1, 0, 107.0]).component("Sigma2").parameters["k"] == 1.07

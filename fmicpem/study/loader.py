@@ -26,6 +26,7 @@ Example (thesis Sec. 3.3, see ``models/oscillator/study.toml``)::
     # connection = "a.y->b.u"             # optional: one component of a per-component parameter
     distribution = { kind = "normal", mu = 1.0, sigma = 0.005 }   # or kind = "uniform", a, b
     nominal = 1.0                         # artefact-free value
+    # scale = 1.0                         # optional: the parameter receives scale x theta (finite, non-zero)
 
     [[excitation]]                        # entries naming the same input add up
     input = "Sigma2.F"                    # "component.input"

@@ -3,11 +3,15 @@
 A parameter drives either one parameter of one elementary artefact of a chain (``chain``, ``artefact`` as
 the position in the chain, ``parameter`` as in :mod:`fmicpem.artefacts.spec`, optionally ``connection``: the
 position of one connection of a vector chain, for a per-component parameter such as one gain of f_x), or one
-FMU parameter of a component (``component``, ``parameter``). Values are in the unit of the driven parameter.
+FMU parameter of a component (``component``, ``parameter``). theta, its distribution and nominal value are in
+the study file's units; the driven parameter receives ``scale`` x theta (``scale`` = 1: the parameter's own
+unit). E.g. a signal-loss duration parameter U(0.1, 0.5) per synchronisation step with ``scale = 100`` drives
+the artefact's ``rate`` [1/s] at dt = 10 ms.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import fmpy
@@ -22,7 +26,8 @@ _REAL = ("Real", "Float64", "Float32")
 
 @dataclass(frozen=True)
 class ThetaParameter:
-    """One component theta_i: its name, distribution, nominal (artefact-free) value and target."""
+    """One component theta_i: its name, distribution, nominal (artefact-free) value and target, which receives
+    ``scale`` x theta (distribution and nominal in the units of theta)."""
 
     name: str
     distribution: Distribution
@@ -32,28 +37,33 @@ class ThetaParameter:
     artefact: int | None = None
     connection: int | None = None
     component: str | None = None
+    scale: float = 1.0
 
     @property
     def target(self) -> str:
-        """Readable target: ``chain 'sensor' artefact 1 (delay).duration`` or ``component 'Sigma2'.k``."""
+        """Readable target: ``chain 'sensor' artefact 1.duration``, ``component 'Sigma2'.k`` (`` x 100`` appended
+        for a scale other than 1)."""
+        factor = "" if self.scale == 1 else f" x {self.scale:g}"
         if self.component is not None:
-            return f"component '{self.component}'.{self.parameter}"
+            return f"component '{self.component}'.{self.parameter}{factor}"
         where = "" if self.connection is None else f"[{self.connection}]"
-        return f"chain '{self.chain}' artefact {self.artefact}.{self.parameter}{where}"
+        return f"chain '{self.chain}' artefact {self.artefact}.{self.parameter}{where}{factor}"
 
     def apply(self, system: System, value: float) -> None:
-        """Set ``value`` on ``system`` (modified in place; give it a copy)."""
+        """Set ``scale`` x ``value`` (theta in the study file's units) on ``system`` (modified in place; give it a
+        copy)."""
+        driven = float(self.scale * value)
         if self.component is not None:
-            system.component(self.component).parameters[self.parameter] = float(value)
+            system.component(self.component).parameters[self.parameter] = driven
             return
         params = system.chain(self.chain).artefacts[self.artefact].params
         if self.connection is None:
-            params[self.parameter] = float(value)
+            params[self.parameter] = driven
         else:
             n = len(system.chain(self.chain).connections)
             current = params[self.parameter]
             values = list(current) if isinstance(current, list) else [float(current)] * n
-            values[self.connection] = float(value)
+            values[self.connection] = driven
             params[self.parameter] = values
 
 
@@ -69,12 +79,21 @@ def read_theta(table: Table, system: System) -> ThetaParameter:
     except ValueError as error:
         spec.fail(None, str(error))
     spec.finish()
-    common = {"name": name, "distribution": distribution, "nominal": table.get("nominal", float)}
+    common = {"name": name, "distribution": distribution, "nominal": table.get("nominal", float),
+              "scale": _scale(table)}
     if table.has("component") == table.has("chain"):
         table.fail(None, "give either 'chain' (an artefact parameter) or 'component' (an FMU parameter)")
     theta = _fmu_target(table, system, common) if table.has("component") else _chain_target(table, system, common)
     table.finish()
     return theta
+
+
+def _scale(table: Table) -> float:
+    """The optional ``scale`` (default 1): a finite non-zero number."""
+    scale = table.get("scale", float, 1.0)
+    if not (math.isfinite(scale) and scale != 0):
+        table.fail("scale", f"must be a finite non-zero number, got {scale!r}")
+    return scale
 
 
 def fmu_variables(table: Table, key: str, system: System, component: str) -> dict:
