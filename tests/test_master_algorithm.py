@@ -186,6 +186,30 @@ def test_diverging_coupling_stops_early_as_unstable():
     assert np.all(np.abs(result.data.drop(columns=["converged"]).to_numpy()) <= 1e6)
 
 
+def test_per_signal_bounds_leave_runs_inside_them_bitwise_unchanged_and_stop_the_others():
+    """blowup_bounds (with artefacts, 2 s): bounds above every value change nothing, bit for bit; a bound on
+    the recorded Sigma2.v below its peak ends the run 'unstable' before the first step beyond it, naming the
+    signal, the bound and the time, with the data up to there unchanged; a bound on a received value names its
+    connection; a bound above blowup leaves blowup in charge."""
+    base = CoSimulation(oscillators(THETA), settings(), STEP).run()
+    peak = {c: float(np.max(np.abs(base[c]))) for c in ("Sigma2.v", "Sigma1.F", "Sigma2.v_left", "Sigma2.f_left")}
+    loose = CoSimulation(oscillators(THETA), settings(blowup_bounds={c: 1.01 * v for c, v in peak.items()}),
+                         STEP).run()
+    assert loose.status == "ok" and loose.data.equals(base.data)
+    bound = 0.5 * peak["Sigma2.v"]
+    cut = CoSimulation(oscillators(THETA), settings(blowup_bounds={"Sigma2.v": bound}), STEP).run()
+    first = int(np.argmax(np.abs(base["Sigma2.v"]) > bound))
+    assert cut.status == "unstable" and len(cut.data) == first
+    assert cut.message == (f"unstable coupling: Sigma2.v = {base['Sigma2.v'][first]:.6g} exceeds its bound "
+                           f"(blowup_bounds) = {bound:g} at t = {base.time[first]:.6g} s")
+    assert cut.data.equals(base.data.iloc[:first])
+    force = CoSimulation(oscillators(THETA), settings(blowup_bounds={"Sigma1.F": 0.5 * peak["Sigma1.F"]}), STEP).run()
+    assert force.status == "unstable" and force.message.startswith(f"unstable coupling: {SENSOR} = ")
+    wide = CoSimulation(oscillators([2.0, 0.2, 2.0, 0.2]), settings(dt=1e-2, t_end=60.0, blowup=1e6,
+                                                                     blowup_bounds={"Sigma1.F": 1e9}), STEP).run()
+    assert wide.status == "unstable" and "exceeds blowup = 1e+06 at t = " in wide.message
+
+
 def test_huge_synchronisation_step_blows_up_without_hanging():
     """dt = 3 s with one pass per step (explicit coupling): unstable, reported, in a fraction of a second."""
     result = CoSimulation(oscillators(), settings(dt=3.0, t_end=3000.0, max_iterations=1), STEP).run()

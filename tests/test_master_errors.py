@@ -162,7 +162,8 @@ def test_bad_record_parameters_order_and_chain():
 @pytest.mark.parametrize("kw,match", [
     ({"dt": 0.0}, "dt must be a positive number"), ({"t_end": 0.0105}, "not a positive multiple of dt"),
     ({"method": "newton"}, "method must be"), ({"max_iterations": 0}, "max_iterations must be >= 1"),
-    ({"blowup": 0.0}, "blowup must be > 0")])
+    ({"blowup": 0.0}, "blowup must be > 0"),
+    ({"blowup_bounds": {"Sigma2.v": float("nan")}}, r"blowup_bounds must be > 0, got Sigma2.v = nan")])
 def test_bad_settings(kw, match):
     fails(ValueError, match, pair(), MasterSettings(**{"dt": 1e-3, "t_end": 0.01, **kw}))
 

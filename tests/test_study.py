@@ -1,5 +1,6 @@
 """Study files: the thesis Sec. 3.3 study as encoded, its system file, theta mapping and scale, excitation (repeated
-entries add up), the emulated reference, unstable runs, and one-line errors naming file and field."""
+entries add up), the emulated reference, unstable runs (absolute and relative bounds), and one-line errors naming
+file and field."""
 
 import dataclasses
 import importlib.util
@@ -12,10 +13,12 @@ import openturns as ot
 import pytest
 
 from fmicpem.artefacts import ArtefactSpec
-from fmicpem.fidelity import GAMMA2_CAP, PHI_CAP, PHI_MIN, bond_powers
-from fmicpem.fmu import build_all
+from fmicpem.fidelity import GAMMA2_CAP, PHI_CAP, PHI_MIN, FidelityIndicator, QoI, bond_powers
+from fmicpem.fmu import build_all, fmu_path
+from fmicpem.master import MasterSettings
 from fmicpem.study import (Excitation, ExcitationSum, StudyError, ThetaParameter, load_study, make_excitation,
                            parse_excitation)
+from fmicpem.study import Study
 from fmicpem.study.distributions import Distribution
 from fmicpem.system import ChainSpec, Component, System, read_ssd
 
@@ -95,6 +98,8 @@ def test_nominal_theta_reproduces_the_emulated_run_exactly(study):
     artefact = short.run(short.nominal)
     assert artefact.data.drop(columns=["residual"]).equals(short.emulated_result().data.drop(columns=["residual"]))
     assert short.emulated_result() is short.emulated_result()  # cached per study object
+    assert short.with_settings(seed=3).emulated_result() is short.emulated_result()  # no random artefact in it
+    assert short.with_settings(t_end=1.0)._emulated is None
 
 
 def test_bond_powers_follow_the_fmu_sign_convention(study):
@@ -114,6 +119,58 @@ def test_an_unstable_artefact_run_is_kept_with_a_capped_gamma(study):
     for v in values.values():
         assert (v.value, v.flags) == (PHI_MIN, ("unstable",))
         assert list(v.gammas_squared.values()) == [GAMMA2_CAP]
+
+
+def diverging_pair(blowup_factor: float) -> Study:
+    """The Sec. 3.3 pair built here with sensor and actuator gains 2 and delays 0.2 s (theta: the sensor delay),
+    dt = 10 ms, T = 60 s: the coupling diverges, passing 100 x the emulated peaks near t = 11 s but not the
+    absolute blowup 1e15 before T."""
+    path = str(fmu_path("Oscillator"))
+    system = System("pair", [Component("Sigma1", path, {"c": 0.02}), Component("Sigma2", path, {"c": 0.02})],
+                    abs_tol=2.22e-15, rel_tol=0.0)
+    system.connect("Sigma2.f_left", "Sigma1.F")
+    system.connect("Sigma1.v", "Sigma2.v_left")
+    for chain, connection in (("sensor", "Sigma2.f_left->Sigma1.F"), ("actuator", "Sigma1.v->Sigma2.v_left")):
+        system.add_chain(chain, [connection], [ArtefactSpec("gain", {"factor": 2.0}),
+                                               ArtefactSpec("delay", {"duration": 0.2})])
+    theta = ThetaParameter("tau_s", Distribution("uniform", {"a": 0.0, "b": 0.2}), 0.0, "duration",
+                           chain="sensor", artefact=1)
+    phi = FidelityIndicator("phi", (QoI("V2", "Sigma2.v"),))
+    settings = MasterSettings(dt=1e-2, t_end=60.0, order=["Sigma2", "Sigma1"], record=["Sigma2.v"])
+    return Study(system, (theta,), {"Sigma2.F": make_excitation("step", {"value": 1.0})}, {"phi": phi}, settings,
+                 phi_adm=0.7, eps_adm=1e-3, reliability_indicator="phi", blowup_factor=blowup_factor)
+
+
+def test_a_run_beyond_blowup_factor_times_the_emulated_signals_is_unstable():
+    """blowup_factor = 100: the diverging pair stops as 'unstable' when a coupled or recorded signal exceeds
+    100 x its emulated peak + the peak of its unit (N or m/s), named in the message with the bound and the time;
+    phi = PHI_MIN flagged unstable. Without the factor (API default 0) the same run ends 'ok' at 60 s."""
+    study = diverging_pair(100.0)
+    emulated = study.emulated_result()
+    bounds = study.blowup_bounds()
+    peak = {s: float(np.max(np.abs(emulated[s]))) for s in bounds}
+    assert set(bounds) == {"Sigma2.f_left", "Sigma1.F", "Sigma1.v", "Sigma2.v_left", "Sigma2.v"}
+    for signal, unit in (("Sigma1.F", ("Sigma2.f_left", "Sigma1.F")), ("Sigma2.v", ("Sigma1.v", "Sigma2.v"))):
+        assert bounds[signal] == 100.0 * peak[signal] + max(peak[s] for s in unit)
+    run = study.run([0.2])
+    assert run.status == "unstable" and 5.0 < run.time[-1] < 30.0
+    assert run.message.startswith("unstable coupling: Sigma1.v->Sigma2.v_left = ") and (
+        f"exceeds its bound (blowup_bounds) = {bounds['Sigma2.v_left']:g} at t = " in run.message), run.message
+    assert all(np.max(np.abs(run[s])) <= b for s, b in bounds.items())
+    value = study.assess(run)["phi"]
+    assert (value.value, value.flags, value.gammas_squared) == (PHI_MIN, ("unstable",), {"V2": GAMMA2_CAP})
+    free = diverging_pair(0.0)
+    assert free.blowup_bounds() == {} and free.run([0.2]).status == "ok"
+
+
+def test_bounds_do_not_change_a_run_that_stays_inside_them(study):
+    """The worst case of Fig. 3.6 over 5 s with blowup_factor 100 (the study file's default) and 0: every
+    recorded value, iteration count and residual bitwise the same."""
+    short = study.with_settings(t_end=5.0)
+    assert short.blowup_factor == 100.0 and short.blowup_bounds()
+    bounded = short.run([0.990, 0.01853, 0.993, 0.01717])
+    free = dataclasses.replace(short, blowup_factor=0.0).run([0.990, 0.01853, 0.993, 0.01717])
+    assert bounded.status == free.status == "ok" and bounded.data.equals(free.data)
 
 
 def test_excitation_kinds_and_their_text_form(tmp_path):
@@ -167,6 +224,7 @@ def write_study(tmp_path: Path, edit) -> Path:
     (lambda s: s.replace("nominal = 0.0", "nominal = 0.0\nscale = inf", 1), "theta[1].scale", "got inf"),
     (lambda s: s.replace("nominal = 1.0", "nominal = 1.0\nscale = nan", 1), "theta[0].scale", "got nan"),
     (lambda s: s.replace("nominal = 1.0", 'nominal = 1.0\nscale = "x"', 1), "theta[0].scale", "must be a number"),
+    (lambda s: s.replace("seed = 0", "seed = 0\nblowup_factor = -1", 1), "settings.blowup_factor", ">= 0, got -1.0"),
 ])
 def test_study_file_errors_name_the_file_and_the_field(tmp_path, edit, field, message):
     """Missing fields, typos and theta targets that map to nothing raise one line 'file: field: message'."""

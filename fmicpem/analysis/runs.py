@@ -7,7 +7,6 @@ artefact realisations come from the task's seed, so its numbers do not depend on
 
 from __future__ import annotations
 
-import dataclasses
 import pickle
 from functools import lru_cache
 from pathlib import Path
@@ -51,8 +50,7 @@ def prepare_reference(study: Study, folder: Path) -> Path:
 def run_task(task: Task, study_path: str, stop_time: float | None, reference: str) -> dict:
     """Indicators of the study for ``task.theta`` with the task's seed (the contract of ``run_batch``)."""
     study = _study(study_path, stop_time, reference)
-    seeded = dataclasses.replace(study, settings=dataclasses.replace(study.settings, seed=task.seed))
-    seeded._emulated = study._emulated
+    seeded = study.with_settings(seed=task.seed)  # keeps the emulated run
     run = seeded.run(task.theta)
     indicators = seeded.assess(run)
     out = {"indicators": {name: value.as_dict() for name, value in indicators.items()},

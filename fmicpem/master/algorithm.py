@@ -48,8 +48,12 @@ class MasterSettings:
     dt: synchronisation step [s]; t_end: duration T [s] (a multiple of dt); max_iterations: passes per step;
     method: "gauss-seidel" or "jacobi"; order: component order for Gauss-Seidel (default: system order);
     seed: seed of every random artefact realisation; blowup: a coupled or recorded signal whose magnitude
-    exceeds this (in its unit) marks the run unstable; record: extra "component.variable" outputs to record
-    (quantities of interest); hold_inputs: hold every input over a step even where the FMU could ramp it
+    exceeds this (in its unit) marks the run unstable; blowup_bounds: bounds of single signals,
+    {"component.variable": bound > 0 in the signal's unit}, for connection ports (sent or received values)
+    and recorded outputs: the smaller of it and ``blowup`` applies (empty: ``blowup`` alone; a Study sets them
+    for its artefact runs from its emulated run, see fmicpem.study.bounds); comparing with them never changes
+    a value, so a run inside them is bitwise the same as without; record: extra "component.variable" outputs
+    to record (quantities of interest); hold_inputs: hold every input over a step even where the FMU could ramp it
     (to compare with FMUs that cannot interpolate); relaxation: under-relaxation factor omega in (0, 1] of
     the iterates, u_in <- u_in + omega (u_out - u_in) (1: none, the thesis's Algorithm 1); aitken: adapt
     omega at every pass by Aitken's Delta^2 rule on the residual scaled by the tolerances (starting from
@@ -68,6 +72,7 @@ class MasterSettings:
     order: list[str] | None = None
     seed: int = 0
     blowup: float = 1e15
+    blowup_bounds: dict[str, float] = field(default_factory=dict)
     record: list[str] = field(default_factory=list)
     hold_inputs: bool = False
     relaxation: float = 1.0
@@ -88,9 +93,16 @@ class MasterSettings:
             raise ValueError(f"settings: max_iterations must be >= 1, got {self.max_iterations}")
         if not self.blowup > 0:
             raise ValueError(f"settings: blowup must be > 0, got {self.blowup}")
+        bad = [name for name, bound in self.blowup_bounds.items() if not bound > 0]
+        if bad:
+            raise ValueError(f"settings: blowup_bounds must be > 0, got {bad[0]} = {self.blowup_bounds[bad[0]]}")
         if not 0 < self.relaxation <= 1:
             raise ValueError(f"settings: relaxation must be in (0, 1], got {self.relaxation}")
         return n
+
+    def bound(self, signal: str) -> float:
+        """The largest magnitude ``signal`` ("component.variable") may take in a run [its unit]."""
+        return min(self.blowup, self.blowup_bounds.get(signal, math.inf))
 
 
 class CoSimulation:
@@ -225,6 +237,9 @@ class _Loop:
             self.relax = None
         self.u_now, self.u_next, self.previous = [0.0] * n_conn, [0.0] * n_conn, [0.0] * n_conn
         self.u_before = [0.0] * n_conn  # u(t_n-1), for the extrapolated first iterate
+        # bounds of the received values u (by connection) and of the recorded columns, in their units
+        self.bounds = [s.bound(f"{c.end[0]}.{c.end[1]}") for c in system.connections]
+        self.recorded_bounds = [s.bound(column) for column in recorder.live_columns]
         recorder.bind({n: sl.outputs for n, sl in self.slaves.items()}, self.u_now)
 
     def _chains(self, system: System, w: Wiring, seed: int) -> tuple[list[ArtefactChain], dict[str, list]]:
@@ -242,12 +257,17 @@ class _Loop:
         return chains, groups
 
     # -- failures ---------------------------------------------------------------------------------------------
+    def _unstable(self, signal: str, value: float, bound: float, t: float) -> _Stop:
+        """The stop for ``signal`` = ``value`` beyond ``bound`` at time ``t`` [s], naming where the bound is set."""
+        where = "blowup" if bound == self.settings.blowup else "its bound (blowup_bounds)"
+        return _Stop("unstable", f"unstable coupling: {signal} = {value:.6g} exceeds {where} = {bound:g} "
+                                 f"at t = {t:.6g} s")
+
     def _bad_signal(self, i: int, value: float, t: float) -> _Stop:
-        """The stop for a received value outside [-blowup, blowup] on connection ``i`` at time ``t`` [s]."""
+        """The stop for a received value outside its bound on connection ``i`` at time ``t`` [s]."""
         c = self.system.connections[i]
         if math.isfinite(value):
-            return _Stop("unstable", f"unstable coupling: {c.name} = {value:.6g} exceeds blowup = "
-                                     f"{self.settings.blowup:g} at t = {t:.6g} s")
+            return self._unstable(c.name, value, self.bounds[i], t)
         comp, pos = self.sources[i]
         sent = self.slaves[comp].outputs[pos]
         if math.isfinite(sent):
@@ -257,8 +277,7 @@ class _Loop:
 
     def _bad_output(self, comp: str, var: str, value: float, t: float) -> _Stop:
         if math.isfinite(value):
-            return _Stop("unstable", f"unstable coupling: {comp}.{var} = {value:.6g} exceeds blowup = "
-                                     f"{self.settings.blowup:g} at t = {t:.6g} s")
+            return self._unstable(f"{comp}.{var}", value, self.settings.bound(f"{comp}.{var}"), t)
         path = self.slaves[comp].instance.path.name
         return _Stop("failed", f"{path}: component {comp}: output '{var}' is {value} at t = {t:.6g} s")
 
@@ -286,7 +305,7 @@ class _Loop:
 
     def _pass(self, t: float, k_out: int, ramp: list[float], stepping: bool) -> None:
         """One pass over the slaves in order: set inputs, step, read, propagate into ``u_next``."""
-        dt, u_now, u_next, bound = self.dt, self.u_now, self.u_next, self.settings.blowup
+        dt, u_now, u_next, bounds = self.dt, self.u_now, self.u_next, self.bounds
         for node in self.nodes:
             sl = node.slave
             if node.ramped:
@@ -305,14 +324,14 @@ class _Loop:
             out = sl.outputs
             for p, c in node.direct:
                 v = out[p]
-                if not abs(v) <= bound:
+                if not abs(v) <= bounds[c]:
                     raise self._bad_signal(c, v, t + dt * stepping)
                 u_next[c] = v
             for chain, positions, conns, x in node.groups:
                 for i, p in enumerate(positions):
                     x[i] = out[p]
                 for c, v in zip(conns, chain.step(k_out, x).tolist()):
-                    if not abs(v) <= bound:
+                    if not abs(v) <= bounds[c]:
                         raise self._bad_signal(c, v, t + dt * stepping)
                     u_next[c] = v
 
@@ -368,7 +387,7 @@ class _Loop:
         return k + 1, worst, converged or not iterative
 
     def _record(self, n: int, passes: int, residual: float, converged: bool) -> None:
-        bad = self.recorder.record(passes, residual, converged, self.settings.blowup)
+        bad = self.recorder.record(passes, residual, converged, self.recorded_bounds)
         if bad is not None:
             comp, _, var = bad[0].partition(".")
             raise self._bad_output(comp, var, bad[1], n * self.dt)

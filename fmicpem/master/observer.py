@@ -43,15 +43,23 @@ class Recorder:
             self._live.append((len(self.columns), where))
             self.columns.append(name)
 
+    @property
+    def live_columns(self) -> list[str]:
+        """The columns read from the run at every step (all but the excited inputs), in the order of ``record``'s
+        ``bounds``."""
+        return [self.columns[j] for j, _ in self._live]
+
     def bind(self, outputs: dict[str, Sequence[float]], received: Sequence[float]) -> None:
         """Where the live columns are read: each component's output buffer and the received values ``u``."""
         self._sources = [(outputs[w[1]], w[2]) if w[0] == "out" else (received, w[1]) for _, w in self._live]
 
-    def record(self, iterations: int, residual: float, converged: bool, bound: float) -> tuple[str, float] | None:
+    def record(self, iterations: int, residual: float, converged: bool,
+               bounds: Sequence[float]) -> tuple[str, float] | None:
         """Append the current values as the next step and return None; or, if a value is not finite or exceeds
-        ``bound`` in magnitude, append nothing and return ``(column, value)`` of the first such value."""
+        its bound in magnitude (``bounds``: one per :attr:`live_columns`, in their units), append nothing and
+        return ``(column, value)`` of the first such value."""
         row = [source[i] for source, i in self._sources]
-        for (j, _), v in zip(self._live, row):
+        for (j, _), v, bound in zip(self._live, row, bounds):
             if not abs(v) <= bound:
                 return self.columns[j], v
         if not converged:

@@ -19,9 +19,9 @@ class CoSimulationResult:
     inputs and the recorded outputs; then "iterations" (passes of Algorithm 1's loop at that step; at t = 0
     the initial algebraic loop), "residual" (largest change of a received signal in the last pass, in its
     unit) and "converged" (False where the step hit max_iterations).
-    status: "ok"; "unstable" (a signal exceeded the settings' blowup bound: the coupling diverged; data
-    stops at the last good step); or "failed" (an FMU refused a call or returned a non-finite value;
-    ``message`` says when, which component and which variable). non_converged: grid indices of the steps
+    status: "ok"; "unstable" (a signal exceeded the settings' blowup or its blowup_bounds entry: the coupling
+    diverged; data stops at the last good step); or "failed" (an FMU refused a call or returned a non-finite
+    value; ``message`` says when, which component and which variable). non_converged: grid indices of the steps
     that hit max_iterations. notes: how the master adapted to the FMUs (non-iterative coupling, held inputs).
     """
 

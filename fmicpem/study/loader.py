@@ -17,6 +17,8 @@ Example (thesis Sec. 3.3, see ``models/oscillator/study.toml``)::
     aitken = false                        # optional Aitken-adapted relaxation
     extrapolate = false                   # optional linear extrapolation of the first iterate
     broyden = false                       # optional Broyden-Newton iterations (see MasterSettings)
+    blowup_factor = 100.0                 # optional: artefact runs beyond 100 x the emulated run's signals are
+                                          #   unstable (fmicpem.study.bounds); 0: only the absolute blowup
 
     [[theta]]                             # one per artefact parameter, in theta order
     name = "alpha_s"
@@ -58,11 +60,13 @@ Example (thesis Sec. 3.3, see ``models/oscillator/study.toml``)::
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from fmicpem.fidelity import FidelityIndicator, Indicator, PowerMismatchIndicator, QoI, bond_sides
 from fmicpem.master import MasterSettings
 from fmicpem.study.analysis import read_analysis
+from fmicpem.study.bounds import ports
 from fmicpem.study.excitation import Excitation, ExcitationSum, add_up, make_excitation
 from fmicpem.study.fields import Table, read_toml
 from fmicpem.study.study import Study
@@ -83,11 +87,12 @@ def load_study(path: str | Path) -> Study:
     qois = _named(top, "qoi", [_qoi(t, system, recorded) for t in top.tables("qoi")])
     indicators = _named(top, "indicator", [_indicator(t, system, qois) for t in top.tables("indicator")])
     reliability = top.table("reliability")
+    blowup_factor = _blowup_factor(settings)
     study = Study(system, theta, excitation, indicators, _settings(settings, system, qois, recorded),
                   phi_adm=reliability.get("phi_adm", float), eps_adm=reliability.get("eps_adm", float),
                   reliability_indicator=reliability.get("indicator", str, next(iter(indicators))), path=path,
                   analysis=read_analysis(top.table("analysis", {}), [p.name for p in theta]),
-                  diagnosis=top.get("diagnosis", dict, {}))
+                  diagnosis=top.get("diagnosis", dict, {}), blowup_factor=blowup_factor)
     if study.reliability_indicator not in indicators:
         reliability.fail("indicator", f"no indicator '{study.reliability_indicator}'")
     if not 0 < study.eps_adm < 1:
@@ -142,7 +147,7 @@ def _excitation(table: Table, system: System, base_dir: Path) -> tuple[str, Exci
 
 def _columns(system: System, excitation: dict[str, Excitation | ExcitationSum]) -> set[str]:
     """Signals recorded without asking: both ports of every connection, and the excited inputs."""
-    return {f"{p[0]}.{p[1]}" for c in system.connections for p in (c.start, c.end)} | set(excitation)
+    return set(ports(system)) | set(excitation)
 
 
 def _qoi(table: Table, system: System, recorded: set[str]) -> QoI:
@@ -190,6 +195,14 @@ def _power(table: Table, name: str, system: System) -> PowerMismatchIndicator:
     if reference is not None and reference not in sides:
         table.fail("reference", f"'{reference}' is not a side of bond '{bond_name}' ({', '.join(sides)})")
     return PowerMismatchIndicator(name, system, bonds[bond_name], reference)
+
+
+def _blowup_factor(table: Table) -> float:
+    """``blowup_factor`` (default 100): a finite number >= 0, the factor of fmicpem.study.bounds."""
+    factor = table.get("blowup_factor", float, 100.0)
+    if not (math.isfinite(factor) and factor >= 0):
+        table.fail("blowup_factor", f"must be a finite number >= 0, got {factor!r}")
+    return factor
 
 
 def _settings(table: Table, system: System, qois: dict[str, QoI], recorded: set[str]) -> MasterSettings:
