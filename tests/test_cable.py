@@ -143,7 +143,7 @@ def _exact_linear_response(params: dict, dt: float, n_steps: int, force, vbottom
 
 def _fmu_response(params: dict, dt: float, n_steps: int, force, vbottom, internal: float) -> dict:
     out_v, out_r = [], []
-    with FMUInstance(fmu_path("CableSegment"), "line", {**params, "max_internal_step": internal}) as line:
+    with FMUInstance(fmu_path("CableSegment"), "line", {"max_internal_step": internal, **params}) as line:
         static = np.array([line.get("fx_bottom"), line.get("fz_bottom")])
         vr = {n: line.variable(n).valueReference for n in ("fx_top", "vx_bottom")}
         for step in range(n_steps):
@@ -164,21 +164,52 @@ def _relative_error(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.linalg.norm(a - b) / np.linalg.norm(b))
 
 
-def test_time_integration_matches_the_exact_linear_solution():
+@pytest.mark.parametrize("rho_inf", [1.0, 0.5])
+def test_time_integration_matches_the_exact_linear_solution(rho_inf):
     """Without drag the model is linear: top velocity and support force from the FMU (top force and bottom
-    velocity ramps, 10 ms steps) agree with the exact solution within 0.1 %, and the error falls about
-    fourfold when the internal step is halved (second-order Newmark)."""
+    velocity ramps, 10 ms steps) agree with the exact solution within 0.1 % (0.2 % with rho_inf = 0.5: a larger
+    error constant), and the error falls about fourfold when the internal step is halved: second order, for Newmark's trapezoidal rule (rho_inf = 1) and
+    for generalised-alpha with numerical damping (rho_inf = 0.5)."""
     dt, n = 0.01, 1500
     force = lambda t: 2e5 * math.sin(2 * math.pi * t / 8.0)  # noqa: E731
     vbottom = lambda t: 0.3 * math.sin(2 * math.pi * t / 5.0)  # noqa: E731
     exact = _exact_linear_response(LINEAR, dt, n, force, vbottom)
     errors = []
     for internal in (0.01, 0.005):
-        sim = _fmu_response(LINEAR, dt, n, force, vbottom, internal)
+        sim = _fmu_response({**LINEAR, "rho_inf": rho_inf}, dt, n, force, vbottom, internal)
         errors.append([_relative_error(sim[k], exact[k]) for k in ("v_top", "force_bottom")])
     errors = np.array(errors)
-    assert np.all(errors[0] < 1e-3), errors
+    assert np.all(errors[0] < (1e-3 if rho_inf == 1.0 else 2e-3)), errors
     assert np.all((errors[0] / errors[1] > 3.0) & (errors[0] / errors[1] < 5.0)), errors
+
+
+def test_generalised_alpha_damps_the_nyquist_ringing_of_the_trapezoidal_rule():
+    """A kink of the bottom velocity (its ramp slope jumps from 0 to 0.1 m/s^2 at t = 1 s) on an 80-element line
+    (24 m elements: stiff axial modes, omega dt up to 3 and damping ratios up to 7 at dt = 10 ms). The
+    trapezoidal rule (rho_inf = 1) keeps those overdamped modes as a sign-alternating oscillation of the
+    support force (amplification near -1 per step); generalised-alpha with rho_inf = 0.5 damps it. Measured:
+    the largest second difference of the support force over 1.1-1.5 s is 14.5 N (trapezoidal), 0.81 N
+    (rho_inf = 0.5) and 0.063 N for the exact solution (matrix exponential, as above; too slow for CI)."""
+    dt, n = 0.01, 150
+    force = lambda t: 0.0  # noqa: E731
+    vbottom = lambda t: 0.1 * max(t - 1.0, 0.0)  # noqa: E731
+    params = {**LINEAR, "n_elements": 80}
+    window = slice(int(1.1 / dt), int(1.5 / dt))
+
+    def ringing(rho_inf: float) -> float:
+        sim = _fmu_response({**params, "rho_inf": rho_inf}, dt, n, force, vbottom, dt)["force_bottom"][:, 0]
+        return float(np.abs(np.diff(sim, 2)[window]).max())
+
+    trapezoidal, damped = ringing(1.0), ringing(0.5)
+    assert trapezoidal > 10 * damped, (trapezoidal, damped)
+    assert damped < 2.0, damped
+
+
+def test_rho_inf_out_of_range_is_refused():
+    """rho_inf outside [0, 1] is an FMU error naming the parameter."""
+    with pytest.raises(Exception, match="rho_inf"):
+        with FMUInstance(fmu_path("CableSegment"), "line", {**LINEAR, "rho_inf": 1.5}):
+            pass
 
 
 def test_drag_is_integrated_to_second_order():

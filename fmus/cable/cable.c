@@ -11,10 +11,14 @@
  * mass, consistent normal added mass rho C_m A (I - e e^T), K the static tangent, C = a1 M + a2 K, and the
  * quadratic normal drag 1/2 rho C_d d (l/2) |u_n| u_n on the half-element next to each node, u_n the normal
  * component of (current - node velocity) on the static tangent (the drag is the only nonlinearity and is
- * modelled exactly, minus its static value). Integration: Newmark average acceleration (trapezoidal rule,
- * unconditionally stable, second order, no numerical damping) with ceil(h / max_internal_step) sub-steps,
- * fixed-point iterations on the drag at the end of each sub-step, and the prescribed inputs following their
- * linear ramps (fmi2SetRealInputDerivatives); the lower-end acceleration is the slope of its velocity ramp.
+ * modelled exactly, minus its static value). Integration: generalised-alpha (Chung and Hulbert 1993; second
+ * order, unconditionally stable) with spectral radius rho_inf at infinite frequency: rho_inf = 1 is the Newmark
+ * average-acceleration (trapezoidal) rule, alpha_m = alpha_f = 0, without numerical damping; rho_inf < 1 uses
+ * alpha_m = (2 rho - 1) / (rho + 1), alpha_f = rho / (rho + 1) and damps the stiff, overdamped modes that the
+ * trapezoidal rule turns into a sign-alternating (Nyquist) oscillation. ceil(h / max_internal_step) sub-steps,
+ * fixed-point iterations on the drag (weighted (1 - alpha_f) at the sub-step end, alpha_f at its start), and the
+ * prescribed inputs following their linear ramps (fmi2SetRealInputDerivatives); the lower-end acceleration is
+ * the slope of its velocity ramp.
  * The accelerations are recomputed from the equations of motion at the start of every communication step
  * (consistent_acceleration), so that jumps of the inputs' slopes between steps stay second-order accurate.
  * FMU state: u, v, a of the free DOFs and the lower-end displacement (3 nf + 2 values).
@@ -37,11 +41,12 @@ typedef struct {
     double *uc;                /* current velocity (x) at each node [nn] */
     double *D0;                /* static drag per global DOF [ng] */
     double *M, *K, *C;         /* global bands [ng * W] */
-    double *Keff, h_keff;      /* factor of the free block of K + 2/h C + 4/h^2 M for sub-step h_keff */
+    double *Keff, h_keff;      /* factor of (1-am)/(b h^2) M + (1-af) g/(b h) C + (1-af) K for sub-step h_keff */
+    double am, af, g, b;       /* generalised-alpha alpha_m, alpha_f, gamma, beta */
     double *Mf;                /* Cholesky factor of the free block of M */
     double F0[2];              /* static top force */
     double Rs[2];              /* static force of the segment on its support */
-    double *work;              /* scratch [6 * ng] */
+    double *work;              /* scratch [7 * ng] */
 } Cable;
 
 static int bad(Instance *in, const char *name, double value, const char *rule) {
@@ -70,6 +75,7 @@ int model_check_parameters(Instance *in) {
     if (!(r[VR_water_depth] > 0)) return bad(in, "water_depth", r[VR_water_depth], "must be > 0");
     if (!(r[VR_top_tension] > 0)) return bad(in, "top_tension", r[VR_top_tension], "must be > 0");
     if (!(r[VR_max_internal_step] > 0)) return bad(in, "max_internal_step", r[VR_max_internal_step], "must be > 0");
+    if (!(r[VR_rho_inf] >= 0 && r[VR_rho_inf] <= 1)) return bad(in, "rho_inf", r[VR_rho_inf], "must be in [0, 1]");
     if (!(r[VR_static_tolerance] > 0)) return bad(in, "static_tolerance", r[VR_static_tolerance], "must be > 0");
     if (r[VR_top_tension] * cos(r[VR_top_angle] * PI / 180.0) <= r[VR_submerged_weight] * r[VR_length]) {
         fmu_log(in, fmi2Error, "logError", "parameter top_tension = %g cannot hold the line: its vertical "
@@ -250,18 +256,21 @@ static void drag_increment(const Cable *cb, const double vb[2], const double *v,
     for (size_t j = 0; j < cb->nf; j++) out[j] = D[j + 2] - cb->D0[j + 2];
 }
 
-/* Free-DOF accelerations from the equations of motion at the current time, state and inputs:
+/* Free-DOF accelerations from the equations of motion s seconds into the communication step (inputs on their
+ * ramps), with the current state:
  * M_ff a = f_top + dD - C_ff v - K_ff u - M_fb a_b - C_fb v_b - K_fb u_b. Called at the start of every
  * communication step, so that input discontinuities between steps (a new ramp slope of the lower-end
  * velocity, or inputs set by a master that does not ramp them) do not leave Newmark with an inconsistent
- * acceleration; with continuous inputs it reproduces Newmark's own end-of-step acceleration. */
-static void consistent_acceleration(Instance *in, Cable *cb) {
+ * acceleration; with continuous inputs it reproduces Newmark's own end-of-step acceleration. Called at the end of
+ * the step too when rho_inf < 1 (see model_step). */
+static void consistent_acceleration(Instance *in, Cable *cb, double s) {
     size_t nf = cb->nf;
     double *u = in->x, *v = u + nf, *a = v + nf, *ub = a + nf, *tmp = cb->work + 4 * cb->ng;
-    double vb[2] = {in->r[VR_vx_bottom], in->r[VR_vz_bottom]}, ab[2] = {in->der[VR_vx_bottom], in->der[VR_vz_bottom]};
+    double ab[2] = {in->der[VR_vx_bottom], in->der[VR_vz_bottom]};
+    double vb[2] = {in->r[VR_vx_bottom] + ab[0] * s, in->r[VR_vz_bottom] + ab[1] * s};
     double f[2];
     drag_increment(cb, vb, v, a);
-    top_force_dynamic(in, cb, 0.0, f);
+    top_force_dynamic(in, cb, s, f);
     a[nf - 2] += f[0];
     a[nf - 1] += f[1];
     band_matvec(cb->C, 2, nf, v, tmp);
@@ -272,6 +281,14 @@ static void consistent_acceleration(Instance *in, Cable *cb) {
     coupling(cb, cb->C, vb, a, -1.0);
     coupling(cb, cb->K, ub, a, -1.0);
     band_solve(cb->Mf + 2 * W, nf, a);
+}
+
+/* Generalised-alpha parameters from rho_inf (rho_inf = 1: Newmark average acceleration, alpha_m = alpha_f = 0). */
+static void set_integrator(Cable *cb, double rho) {
+    cb->am = rho < 1.0 ? (2.0 * rho - 1.0) / (rho + 1.0) : 0.0;
+    cb->af = rho < 1.0 ? rho / (rho + 1.0) : 0.0;
+    cb->g = 0.5 - cb->am + cb->af;
+    cb->b = 0.25 * (1.0 - cb->am + cb->af) * (1.0 - cb->am + cb->af);
 }
 
 int model_init(Instance *in) {
@@ -292,7 +309,7 @@ int model_init(Instance *in) {
     cb->uc = calloc(cb->nn, sizeof(double));
     cb->M = calloc(cb->ng * W, sizeof(double)); cb->K = calloc(cb->ng * W, sizeof(double));
     cb->C = calloc(cb->ng * W, sizeof(double)); cb->Keff = calloc(cb->ng * W, sizeof(double));
-    cb->work = calloc(6 * cb->ng, sizeof(double));
+    cb->work = calloc(7 * cb->ng, sizeof(double));
     if (!cb->X || !cb->D0 || !cb->N || !cb->len || !cb->tx || !cb->tz || !cb->cdh || !cb->uc || !cb->M ||
         !cb->K || !cb->C || !cb->Keff || !cb->work) {
         fmu_log(in, fmi2Error, "logError", "out of memory for n_elements = %zu", ne);
@@ -303,6 +320,7 @@ int model_init(Instance *in) {
     cb->Rs[0] = cb->N[0] * cb->tx[0] + cb->D0[0];
     cb->Rs[1] = cb->N[0] * cb->tz[0] + cb->D0[1] - 0.5 * in->r[VR_submerged_weight] * cb->L0;
     assemble_dynamics(in, cb);
+    set_integrator(cb, in->r[VR_rho_inf]);
     cb->h_keff = -1.0;
     if (fmu_alloc_state(in, 3 * cb->nf + 2)) return 1;
     cb->Mf = (double *)malloc(cb->ng * W * sizeof(double));
@@ -312,7 +330,7 @@ int model_init(Instance *in) {
         fmu_log(in, fmi2Error, "logError", "mass matrix is not positive definite");
         return 1;
     }
-    consistent_acceleration(in, cb);
+    consistent_acceleration(in, cb, 0.0);
     return 0;
 }
 
@@ -326,18 +344,22 @@ void model_free(Instance *in) {
 }
 
 static void factor_keff(Cable *cb, double h) {
-    for (size_t i = 0; i < cb->ng * W; i++) cb->Keff[i] = cb->K[i] + 2.0 / h * cb->C[i] + 4.0 / (h * h) * cb->M[i];
+    double cm = (1.0 - cb->am) / (cb->b * h * h), cc = (1.0 - cb->af) * cb->g / (cb->b * h), ck = 1.0 - cb->af;
+    for (size_t i = 0; i < cb->ng * W; i++) cb->Keff[i] = ck * cb->K[i] + cc * cb->C[i] + cm * cb->M[i];
     band_cholesky(cb->Keff + 2 * W, cb->nf); /* SPD: M, K positive definite (all elements in tension) */
     cb->h_keff = h;
 }
 
-/* One Newmark average-acceleration sub-step of length h starting s seconds into the communication step. */
-static int newmark(Instance *in, Cable *cb, double s, double h) {
+/* One generalised-alpha sub-step of length h starting s seconds into the communication step: the equations of
+ * motion hold at t_m = t + (1 - alpha_f) h for the displacements, velocities and forces, and at the
+ * alpha_m-weighted mean for the accelerations; Newmark's (gamma, beta) relations link the sub-step ends. */
+static int generalised_alpha(Instance *in, Cable *cb, double s, double h) {
     size_t nf = cb->nf;
     double *u = in->x, *v = u + nf, *a = v + nf, *ub = a + nf;
-    double *known = cb->work + 4 * cb->ng, *sol = cb->work + 5 * cb->ng;
+    double *known = cb->work + 4 * cb->ng, *sol = cb->work + 5 * cb->ng, *d0 = cb->work + 6 * cb->ng;
     double *tmp = cb->work + cb->ng, *v1 = cb->work; /* drag_increment uses work[2ng..4ng) */
-    double vb0[2], vb1[2], ab[2], ub1[2], f[2], diff = INFINITY, vmax;
+    double am = cb->am, af = cb->af, g = cb->g, b = cb->b;
+    double vb0[2], vb1[2], vbm[2], ab[2], ub1[2], ubm[2], f[2], diff = INFINITY, vmax;
     int it;
     ab[0] = in->der[VR_vx_bottom]; ab[1] = in->der[VR_vz_bottom];
     for (int i = 0; i < 2; i++) {
@@ -345,30 +367,37 @@ static int newmark(Instance *in, Cable *cb, double s, double h) {
         vb0[i] = r0 + ab[i] * s;
         vb1[i] = r0 + ab[i] * (s + h);
         ub1[i] = ub[i] + 0.5 * h * (vb0[i] + vb1[i]);
+        vbm[i] = (1.0 - af) * vb1[i] + af * vb0[i];
+        ubm[i] = (1.0 - af) * ub1[i] + af * ub[i];
     }
     if (h != cb->h_keff) factor_keff(cb, h);
-    /* incremental form (less cancellation): Keff du = f1 - K u0 + M (4/h v0 + a0) + C v0 + dD(v1),
-     * then a1 = 4/h^2 du - 4/h v0 - a0 and v1 = 2/h du - v0 */
-    for (size_t j = 0; j < nf; j++) tmp[j] = 4.0 / h * v[j] + a[j];
+    /* incremental form (less cancellation): Keff du = f_m - K u0 + M (cm1 v0 + cm2 a0) - C (cc1 v0 + cc2 a0)
+     * + (1 - af) dD(v1) + af dD(v0) - couplings; then Newmark's a1 and v1 from du */
+    for (size_t j = 0; j < nf; j++) tmp[j] = (1.0 - am) / (b * h) * v[j] + ((1.0 - am) * (0.5 / b - 1.0) - am) * a[j];
     band_matvec(cb->M, 2, nf, tmp, known);
-    band_matvec(cb->C, 2, nf, v, sol);
-    for (size_t j = 0; j < nf; j++) known[j] += sol[j];
+    for (size_t j = 0; j < nf; j++) tmp[j] = ((1.0 - af) * (1.0 - g / b) + af) * v[j] + (1.0 - af) * h * (1.0 - 0.5 * g / b) * a[j];
+    band_matvec(cb->C, 2, nf, tmp, sol);
+    for (size_t j = 0; j < nf; j++) known[j] -= sol[j];
     band_matvec(cb->K, 2, nf, u, sol);
     for (size_t j = 0; j < nf; j++) known[j] -= sol[j];
     coupling(cb, cb->M, ab, known, -1.0);
-    coupling(cb, cb->C, vb1, known, -1.0);
-    coupling(cb, cb->K, ub1, known, -1.0);
-    top_force_dynamic(in, cb, s + h, f);
+    coupling(cb, cb->C, vbm, known, -1.0);
+    coupling(cb, cb->K, ubm, known, -1.0);
+    top_force_dynamic(in, cb, s + (1.0 - af) * h, f);
     known[nf - 2] += f[0];
     known[nf - 1] += f[1];
+    if (af > 0.0) {
+        drag_increment(cb, vb0, v, d0);
+        for (size_t j = 0; j < nf; j++) known[j] += af * d0[j];
+    }
     for (size_t j = 0; j < nf; j++) v1[j] = v[j] + h * a[j];
     for (it = 0; it < 50; it++) {
         drag_increment(cb, vb1, v1, tmp);
-        for (size_t j = 0; j < nf; j++) sol[j] = known[j] + tmp[j];
+        for (size_t j = 0; j < nf; j++) sol[j] = known[j] + (1.0 - af) * tmp[j];
         band_solve(cb->Keff + 2 * W, nf, sol);
         diff = 0.0; vmax = 1e-3;
         for (size_t j = 0; j < nf; j++) {
-            double vn = 2.0 / h * sol[j] - v[j];
+            double vn = g / (b * h) * sol[j] + (1.0 - g / b) * v[j] + h * (1.0 - 0.5 * g / b) * a[j];
             diff = fmax(diff, fabs(vn - v1[j]));
             vmax = fmax(vmax, fabs(vn));
             v1[j] = vn;
@@ -382,9 +411,8 @@ static int newmark(Instance *in, Cable *cb, double s, double h) {
         return 1;
     }
     for (size_t j = 0; j < nf; j++) {
-        double a1 = 4.0 / (h * h) * sol[j] - 4.0 / h * v[j] - a[j];
-        v[j] = 2.0 / h * sol[j] - v[j];
-        a[j] = a1;
+        a[j] = (sol[j] - h * v[j] - h * h * (0.5 - b) * a[j]) / (b * h * h);
+        v[j] = v1[j];
         u[j] += sol[j];
     }
     ub[0] = ub1[0];
@@ -398,9 +426,12 @@ int model_step(Instance *in, double h) {
     double sub;
     if (n < 1) n = 1;
     sub = h / n;
-    consistent_acceleration(in, cb);
+    consistent_acceleration(in, cb, 0.0);
     for (int i = 0; i < n; i++)
-        if (newmark(in, cb, i * sub, sub)) return 1;
+        if (generalised_alpha(in, cb, i * sub, sub)) return 1;
+    /* generalised-alpha's acceleration satisfies the equations of motion at t + (1 - alpha_f) h, not at the step
+     * end: make it consistent there, for the outputs (support force) and the state */
+    if (cb->af > 0.0 || cb->am != 0.0) consistent_acceleration(in, cb, h);
     return 0;
 }
 
