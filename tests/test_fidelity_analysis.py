@@ -128,3 +128,17 @@ def test_killed_analysis_resumes_without_recomputing(study, analysis, tmp_path):
     for s in (mine, reference):
         s.pop("study"), s["evaluations"].pop("wall_time_s"), s.pop("series")
     assert mine == reference
+
+
+def test_failed_runs_do_not_drop_a_nested_design_size():
+    """Nested designs 32, 64, 128 with a failure at run 100: the PCE sizes are 32, 64 and 127 (the largest
+    design without its failed run), not 32 and 64 as when any failure removed the last doubling."""
+    import numpy as np
+
+    from fmicpem.analysis.fidelity_analysis import valid_prefix_sizes
+
+    ok = np.ones(128, bool)
+    ok[100] = False
+    assert valid_prefix_sizes(ok, (32, 64, 128)) == [32, 64, 127]
+    ok[:32] = False  # the first design entirely failed: its size is left out
+    assert valid_prefix_sizes(ok, (32, 64, 128)) == [32, 95]

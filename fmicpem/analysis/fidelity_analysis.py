@@ -17,7 +17,7 @@ import hashlib
 import json
 import pickle
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -115,8 +115,7 @@ class FidelityAnalysis:
         fitter = SparsePCE(distribution, degrees=range(1, settings.max_degree + 1), q=settings.q)
         for name, y in Y.items():
             ok = np.isfinite(y)
-            result.convergence[name] = pce_convergence(fitter, design.x[ok], y[ok],
-                                                       [n for n in design.sizes if n <= ok.sum()] or [ok.sum()])
+            result.convergence[name] = pce_convergence(fitter, design.x[ok], y[ok], valid_prefix_sizes(ok, design.sizes))
             result.pce[name] = result.convergence[name].results[-1]
         limit = LimitState(study.phi_adm, "below")
         budget = settings.budget if self.budget is None else self.budget
@@ -160,6 +159,13 @@ class FidelityAnalysis:
         result.rows.extend(rows)
         y = indicator_values(rows, study.reliability_indicator)
         return np.where(np.isfinite(y), y, PHI_MIN)  # a failed run counts as unstable (conservative)
+
+
+def valid_prefix_sizes(ok: np.ndarray, sizes: Sequence[int]) -> list[int]:
+    """Sample counts of the nested designs once failed runs are dropped: nested design n is the first n
+    runs, so it keeps ok[:n].sum() of them, which are the first ok[:n].sum() rows of X[ok] (a run that failed in
+    the last doubling no longer drops that whole design size). Empty prefixes are left out."""
+    return sorted({int(np.count_nonzero(ok[:n])) for n in sizes} - {0})
 
 
 def load_surrogates(out: Path) -> dict:
