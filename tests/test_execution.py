@@ -18,6 +18,7 @@ import pytest
 
 from fmicpem.execution import (SERIES_FORMAT, Progress, Store, StudyFolderError, WorkerStartError,
                                format_progress, make_tasks, record_series, run_batch, task_seed)
+from fmicpem.execution.store import COLUMNS
 from fmicpem.execution.worker import execute
 
 import test_execution_tasks as T
@@ -77,6 +78,28 @@ def test_store_round_trip_and_immediate_commit(tmp_path):
         assert not store.series_path(tasks[0].key, "ok").exists()
         assert store.load_series(tasks[1].key, "unstable")["x"].tolist() == rows[1]["series"]["x"].tolist()
     assert sqlite3.connect(tmp_path / "runs.sqlite").execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+
+
+def test_store_keeps_the_code_fingerprint_and_opens_a_folder_without_that_column(tmp_path):
+    """A folder written before the ``code`` column existed opens (the column is added, its old row reads
+    None, counted as "unrecorded"); each row recorded through ``Store(folder, code=...)`` carries that code."""
+    tasks = make_tasks([[0.5], [3.0]], "code", 1)
+    old = sqlite3.connect(tmp_path / "runs.sqlite")
+    old.execute("CREATE TABLE runs (key TEXT PRIMARY KEY, \"index\" INTEGER, theta TEXT, seed INTEGER, status TEXT, "
+                "reason TEXT, indicators TEXT, iterations TEXT, wall_time REAL, started TEXT, finished TEXT, "
+                "worker TEXT, versions TEXT)")
+    row = execute(T.random_indicators, tasks[0])
+    old.execute(f"INSERT INTO runs VALUES ({', '.join('?' * 13)})", [row[c] for c in COLUMNS if c != "code"])
+    old.commit()
+    old.close()
+    with Store(tmp_path, code="0123456789ab") as store:
+        assert store.records()[0]["code"] is None and store.code_versions() == {"unrecorded": 1}
+        store.record(execute(T.random_indicators, tasks[1]))
+        assert [r["code"] for r in store.records()] == [None, "0123456789ab"]
+        assert store.code_versions() == {"0123456789ab": 1, "unrecorded": 1}
+    with Store(tmp_path / "fresh", code="ba9876543210") as fresh:
+        run_batch(T.random_indicators, tasks, fresh, workers=1)
+        assert fresh.code_versions() == {"ba9876543210": 2}
 
 
 def test_non_empty_store_is_refused_without_resume(tmp_path):

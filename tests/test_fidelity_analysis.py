@@ -2,14 +2,19 @@
 
 import json
 import os
+import shutil
 import signal
 import sqlite3
 import subprocess
 import sys
 import time
+import zipfile
 from pathlib import Path
 
 import pytest
+
+from fmicpem.analysis.fingerprint import code_fingerprint
+from fmicpem.system.model import Component, System
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -62,6 +67,8 @@ def test_fidelity_writes_summary_figures_and_report(analysis):
         assert (analysis / name).stat().st_size > 500, name
     rows = sqlite3.connect(analysis / "runs.sqlite").execute("select count(*) from runs").fetchone()[0]
     assert rows == summary["evaluations"]["total"]
+    [(code, count)] = summary["code_versions"].items()  # a fresh analysis: one code version, on every run
+    assert count == rows and len(code) == 12
 
 
 def test_optimal_design_respects_bounds_and_fidelity(analysis):
@@ -128,3 +135,44 @@ def test_killed_analysis_resumes_without_recomputing(study, analysis, tmp_path):
     for s in (mine, reference):
         s.pop("study"), s["evaluations"].pop("wall_time_s"), s.pop("series")
     assert mine == reference
+
+
+def test_resume_warns_when_stored_runs_were_made_by_other_code(study, analysis, tmp_path):
+    """A finished analysis whose first run carries another code fingerprint, resumed: one warning line names
+    the count and both fingerprints (shown even with --quiet), nothing is rerun, and summary.json counts the
+    runs of each code version."""
+    out = tmp_path / "mixed"
+    shutil.copytree(analysis, out)
+    db = sqlite3.connect(out / "runs.sqlite")
+    current, total = db.execute("select code, count(*) from runs").fetchone()
+    db.execute('update runs set code = ? where "index" = 0', ["0123456789ab"])
+    db.commit()
+    db.close()
+    resumed = _cli("fidelity", str(study), "--out", str(out), "--workers", "2", "--quiet", "--resume")
+    assert resumed.returncode == 0, resumed.stderr
+    warnings = [line for line in resumed.stderr.splitlines() if line.startswith("warning:")]
+    assert len(warnings) == 1 and f"1 of {total} stored runs" in warnings[0]
+    assert "0123456789ab" in warnings[0] and current in warnings[0]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["code_versions"] == {"0123456789ab": 1, current: total - 1}
+    assert sqlite3.connect(out / "runs.sqlite").execute("select count(*) from runs").fetchone()[0] == total
+
+
+def _fmu_zip(path: Path, content: bytes, date: tuple) -> Path:
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr(zipfile.ZipInfo("modelDescription.xml", date), b"<fmiModelDescription/>")
+        z.writestr(zipfile.ZipInfo("binaries/linux64/m.so", date), content)
+    return path
+
+
+def test_code_fingerprint_follows_fmu_contents_not_zip_timestamps(tmp_path):
+    """An FMU rebuilt from the same sources (same members, other zip timestamps) keeps the fingerprint; another
+    binary changes it."""
+    def fingerprint(name: str, content: bytes, date: tuple) -> str:
+        fmu = _fmu_zip(tmp_path / f"{name}.fmu", content, date)
+        return code_fingerprint(System("s", [Component("a", str(fmu))]))
+
+    first = fingerprint("one", b"library", (2020, 1, 1, 0, 0, 0))
+    assert len(first) == 12 and first == fingerprint("two", b"library", (2024, 5, 6, 7, 8, 10))
+    assert first != fingerprint("three", b"other library", (2020, 1, 1, 0, 0, 0))
+

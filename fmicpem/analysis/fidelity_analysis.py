@@ -1,7 +1,8 @@
 """Steps 1-3 of the thesis's method on a study, run in parallel and stored as they finish.
 
-1. Nested Latin hypercube of Theta (sizes N0 2^k) co-simulated on the chosen executor (each run stored at once;
-   ``resume`` skips the finished ones).
+1. Nested Latin hypercube of Theta (sizes N0 2^k) co-simulated on the chosen executor (each run stored at once
+   with the code fingerprint of :mod:`fmicpem.analysis.fingerprint`; ``resume`` skips the finished ones and
+   warns when some were made by other code).
 2. Sparse PCE of every indicator on the whole design and on its nested prefixes (moments, Sobol' indices,
    LOO error, convergence with N).
 3. AK-MCS with PC-Kriging on the reliability indicator: P_f = P[phi < phi_adm] with its interval and history,
@@ -23,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fmicpem.analysis.fingerprint import code_fingerprint
 from fmicpem.analysis.runs import open_study, prepare_reference, run_task
 from fmicpem.analysis.report import write_report
 from fmicpem.analysis.summary import summarise
@@ -96,10 +98,11 @@ class FidelityAnalysis:
         study = open_study(self.study_path, self.stop_time)
         settings = study.analysis
         self.out.mkdir(parents=True, exist_ok=True)
-        store = Store(self.out)
+        store = Store(self.out, code=code_fingerprint(study.system))
         if store.done() and not self.resume:
             raise ValueError(f"{self.out} already holds runs: pass --resume to continue that analysis, or "
                              "choose another folder")
+        self._check_code(store)
         self._say("emulated system ...")
         reference = prepare_reference(study, self.out)
         task_fn = functools.partial(run_task, study_path=str(Path(self.study_path).resolve()),
@@ -154,6 +157,15 @@ class FidelityAnalysis:
         write_report(study, result, self.out)
         store.close()
         return result
+
+    def _check_code(self, store: Store) -> None:
+        """Warn (one line) when stored runs were made by other code than the current ``store.code``."""
+        versions = store.code_versions()
+        other = {code: n for code, n in versions.items() if code != store.code}
+        if other:
+            self._say(f"warning: {sum(other.values())} of {sum(versions.values())} stored runs were made with other "
+                      f"code ({', '.join(other)}) than the current {store.code}: the results mix code versions "
+                      "(summary.json: code_versions)")
 
     def _enrich(self, study: Study, store: Store, task_fn, result: AnalysisResult, X_new: np.ndarray) -> np.ndarray:  # noqa: ANN001
         rows = self._evaluate(study, store, task_fn, X_new)

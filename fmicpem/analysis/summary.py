@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from collections import Counter
+
 import numpy as np
 
+from fmicpem.execution.store import UNRECORDED
 from fmicpem.study import Study
 
 
@@ -26,6 +29,12 @@ def _pce(result, names: list[str]) -> dict:  # noqa: ANN001
     }
 
 
+def _code_versions(rows: list[dict]) -> dict[str, int]:
+    """Runs per code fingerprint (``UNRECORDED`` for runs stored before fingerprints were kept)."""
+    counts = Counter(row["code"] or UNRECORDED for row in rows)
+    return dict(sorted(counts.items()))
+
+
 def summarise(study: Study, result, sizes, series: dict, budget: int) -> dict:  # noqa: ANN001
     """Moments, LOO, Sobol' indices and their convergence with N, P_f with interval and history, evaluation
     counts, wall time, verdicts (see :class:`fmicpem.analysis.AnalysisResult`)."""
@@ -37,6 +46,7 @@ def summarise(study: Study, result, sizes, series: dict, budget: int) -> dict:  
                         "ok": statuses.count("ok"), "unstable": statuses.count("unstable"),
                         "failed": statuses.count("failed"),
                         "wall_time_s": round(float(sum(row["wall_time"] or 0.0 for row in result.rows)), 2)},
+        "code_versions": _code_versions(result.rows),
         "indicators": {}, "series": {k: str(v) for k, v in series.items()},
     }
     for name, pce in result.pce.items():

@@ -45,9 +45,9 @@ def run(args: argparse.Namespace) -> int:
 
     line = ProgressLine(args.quiet)
 
-    def log(text: str) -> None:
+    def log(text: str) -> None:  # warnings are shown even with --quiet
         line.close()
-        if not args.quiet:
+        if not args.quiet or text.startswith("warning:"):
             print(text, file=sys.stderr, flush=True)
 
     def progress(p) -> None:  # noqa: ANN001 (fmicpem.execution.Progress)

@@ -19,24 +19,37 @@ if TYPE_CHECKING:
     import pandas as pd
 
 COLUMNS = ("key", "index", "theta", "seed", "status", "reason", "indicators", "iterations", "wall_time",
-           "started", "finished", "worker", "versions")
+           "started", "finished", "worker", "versions", "code")
 JSON_COLUMNS = {"theta": "theta", "indicators": "indicator", "iterations": "iterations", "versions": "version"}
 SERIES_FORMAT = "parquet" if any(importlib.util.find_spec(m) for m in ("pyarrow", "fastparquet")) else "csv"
 _SCHEMA = ("CREATE TABLE IF NOT EXISTS runs (key TEXT PRIMARY KEY, \"index\" INTEGER, theta TEXT, seed INTEGER, "
            "status TEXT, reason TEXT, indicators TEXT, iterations TEXT, wall_time REAL, started TEXT, "
-           "finished TEXT, worker TEXT, versions TEXT)")
+           "finished TEXT, worker TEXT, versions TEXT, code TEXT)")
+#: ``code`` of the runs stored before fingerprints were kept.
+UNRECORDED = "unrecorded"
+#: Columns added after the first schema, with their types: a folder written before gets them (NULL in old rows).
+_ADDED = {"code": "TEXT"}
 
 
 class Store:
-    """Results of a study's runs in ``folder`` (created if needed)."""
+    """Results of a study's runs in ``folder`` (created if needed).
 
-    def __init__(self, folder: str | os.PathLike) -> None:
+    code: fingerprint of the code that makes the runs recorded through this store, kept in each row's
+    ``code`` column (None in rows of folders written before that column existed, which still open).
+    """
+
+    def __init__(self, folder: str | os.PathLike, code: str | None = None) -> None:
         self.folder = Path(folder)
+        self.code = code
         self.folder.mkdir(parents=True, exist_ok=True)
         self._db = sqlite3.connect(self.folder / "runs.sqlite", timeout=30)
         self._db.execute("PRAGMA journal_mode=WAL")
         self._db.execute("PRAGMA synchronous=FULL")
         self._db.execute(_SCHEMA)
+        present = {name for _, name, *_ in self._db.execute("PRAGMA table_info(runs)")}
+        for name, kind in _ADDED.items():
+            if name not in present:
+                self._db.execute(f'ALTER TABLE runs ADD COLUMN "{name}" {kind}')
         self._db.commit()
 
     def __enter__(self) -> "Store":
@@ -52,11 +65,13 @@ class Store:
     def record(self, row: dict) -> None:
         """Store one finished run (a row from :func:`fmicpem.execution.worker.execute`) and commit it.
 
-        A ``series`` DataFrame in the row is saved first, labelled with the run's status.
+        A ``series`` DataFrame in the row is saved first, labelled with the run's status; the row's ``code`` is
+        the store's.
         """
         if row.get("series") is not None:
             self.save_series(row["key"], row["series"], row["status"])
         names = ", ".join(f'"{c}"' for c in COLUMNS)
+        row = row | {"code": self.code}
         with self._db:
             self._db.execute(f"INSERT INTO runs ({names}) VALUES ({', '.join('?' * len(COLUMNS))})",
                              [row[c] for c in COLUMNS])
@@ -64,6 +79,11 @@ class Store:
     def done(self) -> set[str]:
         """Keys of the runs already stored (whatever their status)."""
         return {key for (key,) in self._db.execute("SELECT key FROM runs")}
+
+    def code_versions(self) -> dict[str, int]:
+        """Number of stored runs per code fingerprint (:data:`UNRECORDED` for runs stored without one)."""
+        return dict(self._db.execute("SELECT coalesce(code, ?) AS c, count(*) FROM runs GROUP BY c ORDER BY c",
+                                     [UNRECORDED]))
 
     def records(self, keys: list[str] | None = None) -> list[dict[str, Any]]:
         """Stored runs with their JSON fields decoded, in ``keys`` order (all runs by index if None)."""

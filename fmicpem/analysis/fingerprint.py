@@ -1,0 +1,41 @@
+"""The ``code`` fingerprint stored with every run: which fmicpem sources and FMUs produced it.
+
+A resumed analysis reuses stored runs on the assumption that the code is unchanged; the fingerprint lets it
+check. It hashes the fmicpem package's ``*.py`` files (sorted relative paths and contents) and every FMU the
+system uses (the archive members' names and contents, not the zip's bytes: rebuilding an FMU from the same
+sources changes only the members' timestamps).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import zipfile
+from collections.abc import Iterator
+from itertools import chain
+from pathlib import Path
+
+import fmicpem
+from fmicpem.system.model import System
+
+PACKAGE = Path(fmicpem.__file__).resolve().parent
+LENGTH = 12  # hex digits kept
+
+
+def _package() -> Iterator[bytes]:
+    for path in sorted(PACKAGE.rglob("*.py")):
+        yield path.relative_to(PACKAGE).as_posix().encode() + b"\0" + path.read_bytes() + b"\0"
+
+
+def _fmu(path: Path) -> Iterator[bytes]:
+    with zipfile.ZipFile(path) as archive:
+        for member in sorted(archive.namelist()):
+            yield member.encode() + b"\0" + archive.read(member) + b"\0"
+
+
+def code_fingerprint(system: System) -> str:
+    """First 12 hex digits of SHA-256 over the fmicpem sources and the FMU archives of ``system``."""
+    h = hashlib.sha256()
+    fmus = sorted({system.fmu_path(c.name) for c in system.components})
+    for part in chain(_package(), *map(_fmu, fmus)):
+        h.update(part)
+    return h.hexdigest()[:LENGTH]
