@@ -61,6 +61,7 @@ def test_fidelity_writes_summary_figures_and_report(analysis):
         max(phi["total_order"]["alpha_s"], phi["total_order"]["alpha_a"])
     rel = summary["reliability"]
     assert rel["ci"][0] <= rel["pf"] <= rel["ci"][1]
+    assert rel["stop_steps"] == 2 and "streak" in rel["history"][0]  # the default of [analysis] stop_steps
     assert {b["theta"] for b in summary["bounds"]} == {"alpha_s", "tau_s", "alpha_a", "tau_a"}
     for name in ("scatter_phi.png", "sobol_phi.png", "distribution_phi.png", "pf_history.png", "enrichment.png",
                  "series.png", "report.html", "surrogates.pkl", "emulated.csv"):

@@ -44,6 +44,7 @@ def test_the_oscillator_study_encodes_thesis_section_3_3(study):
     np.testing.assert_array_equal(study.excitation["Sigma2.F"](np.array([0.0, 1.0, 50.0])), [1.0, 1.0, 1.0])
     assert study.indicators["phi"].qois[0].signal == "Sigma2.v"
     assert (study.phi_adm, study.reliability_indicator) == (0.70, "phi")
+    assert (study.analysis.tolerance, study.analysis.stop_steps) == (0.05, 2)  # stop_steps: the default
     for component in study.system.components:
         assert component.parameters == {"m": 1.0, "k": 1.0, "c": 0.02}
     assert pickle.loads(pickle.dumps(study)).theta == study.theta  # can be sent to worker processes
@@ -161,6 +162,8 @@ def write_study(tmp_path: Path, edit) -> Path:
     (lambda s: s.replace('bond = "interface"', 'bond = "face"', 1), "indicator[1].bond", "no bond 'face'"),
     (lambda s: s.replace("phi_adm = 0.70", "", 1), "reliability.phi_adm", "missing"),
     (lambda s: s.replace("stop_time = 100.0", "stop_time = 1.0005", 1), "settings", "not a positive multiple"),
+    (lambda s: s.replace("tolerance = 0.05", "tolerance = 0.05\nstop_steps = 0", 1), "analysis.stop_steps",
+     "must be >= 1, got 0"),
 ])
 def test_study_file_errors_name_the_file_and_the_field(tmp_path, edit, field, message):
     """Missing fields, typos and theta targets that map to nothing raise one line 'file: field: message'."""

@@ -1,6 +1,8 @@
 """AK-MCS (fmicpem.uq.akmcs): P_f against crude Monte Carlo on thesis Example 12 and on the four-branch
 function, batch selection, budget stop, seeds, RQ2 verdict."""
 
+from dataclasses import asdict, replace
+
 import numpy as np
 import openturns as ot
 import pytest
@@ -58,13 +60,13 @@ def test_example_12_pf_within_its_confidence_interval():
 
 
 def test_four_branch_pf_within_its_confidence_interval():
-    """Four-branch: the PCE trend cannot fit (LOO > 1e-3 at every step), the enrichment converges within
-    200 evaluations, called in batches of 8, and the crude-MC reference lies in the 95 % CI; the history
-    records bounds that close on P_f."""
+    """Four-branch: the PCE trend cannot fit (LOO > 1e-3 at every step), the enrichment converges (the stop
+    rule met on stop_steps = 2 consecutive steps, the default) within 200 evaluations, called in batches of 8,
+    and the crude-MC reference lies in the 95 % CI; the history records bounds that close on P_f."""
     calls = []
-    result = run(four_branch, calls)
+    result = run(four_branch, calls, stop_steps=2)
     reference = crude_mc(four_branch, 2)
-    assert result.converged
+    assert result.converged and result.history[-1].streak == 2
     assert result.ci[0] <= reference <= result.ci[1]
     assert all(s == (8, 2) for s in calls) and len(result.Y) == 16 + 8 * len(calls)
     table = result.table()
@@ -73,6 +75,22 @@ def test_four_branch_pf_within_its_confidence_interval():
     assert last.pf_upper - last.pf_lower <= 0.05 * last.pf < first.pf_upper - first.pf_lower
     assert all(h.pf_lower <= h.pf <= h.pf_upper for h in result.history)
     assert result.pck.X.shape == result.X.shape
+
+
+def test_one_step_meeting_the_stop_rule_does_not_stop_when_two_are_asked():
+    """stop_steps = 1 stops at the first step meeting the rule; with stop_steps = 2 the same seed gives the
+    same steps up to that one, which then adds a batch instead of stopping, and the run ends on the second of
+    two consecutive steps meeting the rule."""
+    one, two = (run(four_branch, [], stop_steps=k) for k in (1, 2))
+    s = len(one.history) - 1
+    assert one.converged and one.history[-1].streak == 1 and one.history[-1].n_added == 0
+    assert two.converged and len(two.history) >= s + 2 and two.history[-1].streak == 2
+    assert [asdict(h) for h in one.history[:s]] == [asdict(h) for h in two.history[:s]]
+    assert replace(two.history[s], n_added=0, selection="") == one.history[-1]
+    assert two.history[s].streak == 1 and two.history[s].n_added == 8
+    assert all(h.streak == 0 or h.bounds_converged for h in two.history)
+    with pytest.raises(ValueError, match="stop_steps must be >= 1"):
+        AKMCS(DIST, LimitState(0.0), stop_steps=0)
 
 
 def test_budget_stop_and_seed_determinism():

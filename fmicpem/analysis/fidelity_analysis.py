@@ -127,8 +127,9 @@ class FidelityAnalysis:
             self._say(f"Step 3: AK-MCS on {study.reliability_indicator} (budget {budget})")
             evaluate = functools.partial(self._enrich, study, store, task_fn, result)
             ak = AKMCS(distribution, limit, batch_size=settings.batch_size or self.workers,
-                       tolerance=settings.tolerance, budget=budget, cov_target=settings.cov_target,
-                       n_mc_max=settings.max_population, pck=PCK(distribution, pce=fitter), seed=study.settings.seed)
+                       tolerance=settings.tolerance, stop_steps=settings.stop_steps, budget=budget,
+                       cov_target=settings.cov_target, n_mc_max=settings.max_population,
+                       pck=PCK(distribution, pce=fitter), seed=study.settings.seed)
             y = Y[study.reliability_indicator]
             ok = np.isfinite(y)
             result.akmcs = ak.run(design.x[ok], y[ok], evaluate)

@@ -7,7 +7,8 @@
     max_degree = 10            # largest total degree tried by the corrected-LOO degree scan
     batch_size = 16            # K new runs per AK-MCS step (default: the number of workers)
     budget = 320               # most AK-MCS runs beyond the design (Step 3); 0 skips Step 3
-    tolerance = 0.05           # stop when the P_f bounds differ by less than this fraction of P_f
+    tolerance = 0.05           # stop when the P_f bounds differ by less than this fraction of P_f ...
+    stop_steps = 2             # ... on this many consecutive AK-MCS steps (1: the thesis's rule, first step)
     cov_target = 0.05          # coefficient of variation wanted for P_f on the surrogate's population
     max_population = 10000000  # largest Monte Carlo population on the surrogate
     maps = [["tau_s", "tau_a"]] # pairs of theta names for 2-D admissible maps (RQ3)
@@ -68,6 +69,7 @@ class AnalysisSettings:
     batch_size: int | None = None
     budget: int = 320
     tolerance: float = 0.05
+    stop_steps: int = 2
     cov_target: float = 0.05
     max_population: int = 10_000_000
     maps: tuple[tuple[str, str], ...] = field(default_factory=tuple)
@@ -91,7 +93,8 @@ def read_analysis(table: Table, names: list[str]) -> AnalysisSettings:
         initial_size=table.get("initial_size", int, d.initial_size), doublings=table.get("doublings", int, d.doublings),
         q=table.get("q", float, d.q), max_degree=table.get("max_degree", int, d.max_degree),
         batch_size=table.get("batch_size", int, d.batch_size), budget=table.get("budget", int, d.budget),
-        tolerance=table.get("tolerance", float, d.tolerance), cov_target=table.get("cov_target", float, d.cov_target),
+        tolerance=table.get("tolerance", float, d.tolerance), stop_steps=table.get("stop_steps", int, d.stop_steps),
+        cov_target=table.get("cov_target", float, d.cov_target),
         max_population=table.get("max_population", int, d.max_population),
         maps=tuple(tuple(p) for p in maps), timeout=table.get("timeout", float, d.timeout),
         design=_design(table.table("design"), names) if table.has("design") else None)
@@ -99,6 +102,7 @@ def read_analysis(table: Table, names: list[str]) -> AnalysisSettings:
               ("q", 0 < settings.q <= 1, "in (0, 1]"), ("max_degree", settings.max_degree >= 1, ">= 1"),
               ("batch_size", settings.batch_size is None or settings.batch_size >= 1, ">= 1"),
               ("budget", settings.budget >= 0, ">= 0"), ("tolerance", 0 < settings.tolerance < 1, "in (0, 1)"),
+              ("stop_steps", settings.stop_steps >= 1, ">= 1"),
               ("cov_target", 0 < settings.cov_target < 1, "in (0, 1)"),
               ("timeout", settings.timeout is None or settings.timeout > 0, "> 0")]
     for key, ok, rule in checks:

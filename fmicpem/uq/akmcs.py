@@ -6,13 +6,15 @@ population S of theta and counts, with g the limit-state margin (:class:`LimitSt
 delta / 2): P_f from mu_g <= 0 (2.49), P_f^+ from D_f^+ = {mu_g - k sigma <= 0} (2.53) and P_f^- from
 D_f^- = {mu_g + k sigma <= 0} (2.54). It stops when P_f^+ - P_f^- <= ``tolerance`` P_f (thesis: 5 % in Sec.
 2.3.4, 1 % in Sec. 3.2.3) with the population's coefficient of variation sqrt((1 - P_f) / (n P_f)) at most
-``cov_target`` (or the population at ``n_mc_max``), or when ``budget`` new evaluations are spent. Otherwise
-K = ``batch_size`` new points are picked in the limit-state margin L = D_f^+ minus D_f^- (2.55): k-means
-clustering (k-means++ start, seeded) of the margin points, in each cluster the point of largest
-misclassification probability P_m = Phi(-|mu_g| / sigma) (2.52), and ``evaluate`` is called once with the K
-points (the caller may run them in parallel). With K or fewer points in the margin (thesis Sec. 5.2.2, where
-phi_adm was raised by hand), all of them are taken and the rest filled by the largest P_m outside the
-margin; the step's ``selection`` records it.
+``cov_target`` (or the population at ``n_mc_max``) on ``stop_steps`` consecutive steps, or when ``budget`` new
+evaluations are spent. One step is the thesis's rule; it can stop confidently wrong when the initial design
+misses a failure branch (the surrogate's margin is then narrow where it has never seen the branch), so by
+default a second step must agree after one more batch. Until it stops, K = ``batch_size`` new points are
+picked in the limit-state margin L = D_f^+ minus D_f^- (2.55): k-means clustering (k-means++ start, seeded)
+of the margin points, in each cluster the point of largest misclassification probability P_m = Phi(-|mu_g| /
+sigma) (2.52), and ``evaluate`` is called once with the K points (the caller may run them in parallel). With
+K or fewer points in the margin (thesis Sec. 5.2.2, where phi_adm was raised by hand), all of them are taken
+and the rest filled by the largest P_m outside the margin; the step's ``selection`` records it.
 
 The population grows in stages (chunks of ``chunk_size``, regenerated from the seed at each step, so memory
 stays bounded: about 10 chunk-sized arrays whatever n_mc): when the bounds criterion holds but the CoV is
@@ -92,7 +94,8 @@ def select_batch(points: np.ndarray, pm: np.ndarray, in_margin: np.ndarray, k: i
 @dataclass(frozen=True)
 class AKMCSStep:
     """One AK-MCS step: the PCK on ``n_evaluations`` points, P_f and its bounds on ``n_mc`` points,
-    sampling ``cov`` of P_f, combined ``ci``, points in the margin, points then added and how."""
+    sampling ``cov`` of P_f, combined ``ci``, points in the margin, ``streak`` consecutive steps up to this one
+    meeting the stop rule, points then added and how."""
 
     step: int
     n_evaluations: int
@@ -106,6 +109,7 @@ class AKMCSStep:
     n_margin: int
     pce_loo: float
     bounds_converged: bool
+    streak: int
     n_added: int = 0
     selection: str = ""
 
@@ -195,7 +199,8 @@ class AKMCS:
     ``tolerance``: of the bounds criterion; ``n_mc_initial`` / ``n_mc_max``: population sizes (multiples of
     ``chunk_size``); ``pck``: the PC-Kriging fitter (its seed is replaced by one derived from ``seed`` at
     every step); ``delta``: the margin's k = Phi^-1(1 - delta / 2); ``keep``: how many candidates of largest
-    P_m the scan keeps for the selection.
+    P_m the scan keeps for the selection; ``stop_steps``: consecutive steps that must meet the stop rule (1:
+    stop at the first).
     """
 
     distribution: ot.Distribution
@@ -212,6 +217,11 @@ class AKMCS:
     keep: int = 20_000
     pck: PCK | None = None
     seed: int = 0
+    stop_steps: int = 2
+
+    def __post_init__(self) -> None:
+        if self.stop_steps < 1:
+            raise ValueError(f"AKMCS: stop_steps must be >= 1, got {self.stop_steps}")
 
     def _population(self, chunk: int) -> np.ndarray:
         """Population chunk ``chunk``: OpenTURNS' sampler (4x faster than quantile mapping) seeded with
@@ -254,17 +264,18 @@ class AKMCS:
         scale = np.asarray(self.distribution.getStandardDeviation())
         chunks = max(1, -(-self.n_mc_initial // self.chunk_size))
         history: list[AKMCSStep] = []
-        model, added, step = None, 0, 0
+        model, added, step, streak = None, 0, 0, 0
         while True:
             model = replace(fitter, seed=child_seed(self.seed, 3, step)).fit(
                 X, Y, start_scale=None if model is None else model.scale)
             scan, chunks, bounds_ok = self._estimate(model, chunks)
-            converged = bounds_ok and (scan.cov <= self.cov_target or scan.n >= self.n_mc_max)
+            streak = streak + 1 if bounds_ok and (scan.cov <= self.cov_target or scan.n >= self.n_mc_max) else 0
+            converged = streak >= self.stop_steps
             pf, lower, upper = scan.pf
             ci = (clopper_pearson(scan.lower, scan.n, self.confidence)[0],
                   clopper_pearson(scan.upper, scan.n, self.confidence)[1])
             entry = AKMCSStep(step, len(Y), scan.n, pf, lower, upper, ci[0], ci[1], scan.cov,
-                              scan.upper - scan.lower, model.pce.loo_error, bounds_ok)
+                              scan.upper - scan.lower, model.pce.loo_error, bounds_ok, streak)
             if converged or added >= self.budget:
                 history.append(entry)
                 break
