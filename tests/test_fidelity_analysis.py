@@ -1,5 +1,6 @@
 """`fmicpem fidelity`, `assess` and `bounds-check` end to end on a short version of the oscillator study."""
 
+import dataclasses
 import json
 import os
 import shutil
@@ -11,10 +12,19 @@ import time
 import zipfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from fmicpem.analysis import AnalysisResult
 from fmicpem.analysis.fingerprint import code_fingerprint
+from fmicpem.analysis.report import write_report
+from fmicpem.analysis.summary import summarise
+from fmicpem.analysis.values import indicator_values
+from fmicpem.fmu import build_all
+from fmicpem.study import load_study
 from fmicpem.system.model import Component, System
+from fmicpem.uq import SparsePCE, nested_lhs, pce_convergence
+from fmicpem.uq.design_opt import OptimalDesign
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -64,7 +74,7 @@ def test_fidelity_writes_summary_figures_and_report(analysis):
     assert rel["stop_steps"] == 2 and "streak" in rel["history"][0]  # the default of [analysis] stop_steps
     assert {b["theta"] for b in summary["bounds"]} == {"alpha_s", "tau_s", "alpha_a", "tau_a"}
     for name in ("scatter_phi.png", "sobol_phi.png", "distribution_phi.png", "pf_history.png", "enrichment.png",
-                 "series.png", "report.html", "surrogates.pkl", "emulated.csv"):
+                 "series.png", "design.png", "report.html", "surrogates.pkl", "emulated.csv"):
         assert (analysis / name).stat().st_size > 500, name
     rows = sqlite3.connect(analysis / "runs.sqlite").execute("select count(*) from runs").fetchone()[0]
     assert rows == summary["evaluations"]["total"]
@@ -177,3 +187,40 @@ def test_code_fingerprint_follows_fmu_contents_not_zip_timestamps(tmp_path):
     assert len(first) == 12 and first == fingerprint("two", b"library", (2024, 5, 6, 7, 8, 10))
     assert first != fingerprint("three", b"other library", (2020, 1, 1, 0, 0, 0))
 
+
+def _synthetic_result(study, design):  # noqa: ANN001, ANN202
+    """An AnalysisResult of 16 made-up runs (phi smooth in theta) without AK-MCS, with ``design`` or None."""
+    distribution = study.distribution()
+    X = nested_lhs(distribution, 16, seed=0).x
+    phi = 1.5 - 20 * X[:, 1] - 20 * X[:, 3] + (X[:, 0] - 1) ** 2
+    rows = [{"status": "ok", "wall_time": 0.1, "code": "0123456789ab",
+             "indicators": {"phi": {"value": v}, "power_mismatch": {"value": 2 * v}}} for v in phi]
+    fitter = SparsePCE(distribution, degrees=range(1, 3))
+    result = AnalysisResult({}, X=X, rows=rows, design=design)
+    for name in study.indicators:
+        result.convergence[name] = pce_convergence(fitter, X, indicator_values(rows, name), [16])
+        result.pce[name] = result.convergence[name].results[-1]
+    result.summary = summarise(study, result, [16], {}, 0)
+    return result
+
+
+def test_report_shows_the_optimal_design_only_when_one_was_requested(study, tmp_path):
+    """With a design, design.png is written and report.html shows it with the controlled theta's ranges and
+    optimum, the cost, phi_PCE and the PC-Kriging value against phi_adm; without one, neither."""
+    build_all()
+    loaded = load_study(study)
+    design = OptimalDesign(np.array([1.0, 0.004, 1.0, 0.006]), -0.5, 1.5, 2.0, 0.93, 0.01, 0.22, True, 10, 10, 0,
+                           "Optimization terminated successfully")
+    for folder, wanted in (("with", design), ("without", None)):
+        out = tmp_path / folder
+        out.mkdir()
+        study_ = loaded if wanted else dataclasses.replace(
+            loaded, analysis=dataclasses.replace(loaded.analysis, design=None))
+        page = write_report(study_, _synthetic_result(study_, wanted), out).read_text()
+        assert (out / "design.png").exists() == (wanted is not None)
+        assert ('src="design.png"' in page) == (wanted is not None) and (out / "scatter_phi.png").exists()
+    page = (tmp_path / "with" / "report.html").read_text()
+    assert (tmp_path / "with" / "design.png").stat().st_size > 5000
+    for text in ("<td>tau_s</td><td>0</td><td>0.02</td><td>0</td><td>0.004</td>", "cost c = 1.5", "phi_PCE = 2",
+                 "PCK mu - 0 sigma = 0.93 &gt;= phi_adm = 0.7 (feasible)"):
+        assert text in page, text

@@ -1,4 +1,5 @@
-"""Figures (PNG) and one HTML report of a fidelity analysis, after the thesis's Figs. 3.8-3.12, 4.10, 5.2-5.8."""
+"""Figures (PNG) and one HTML report of a fidelity analysis, after the thesis's Figs. 3.8-3.12, 4.10, 5.2-5.8,
+and the optimal control-system design (Eq. 3.12) when the study asks for one."""
 
 from __future__ import annotations
 
@@ -134,6 +135,59 @@ def series(study: Study, out: Path, files: dict, path: Path) -> Path | None:
     return _save(fig, path)
 
 
+def _design_rows(study: Study, design: dict) -> list[tuple[str, float, float, float, float]]:
+    """(name, lower, upper, nominal, optimum) of each controlled theta (its unit)."""
+    d = study.analysis.design
+    return [(n, lo, hi, float(study.nominal[study.names.index(n)]), design["theta"][n])
+            for n, lo, hi in zip(d.controlled, d.lower, d.upper)]
+
+
+def _design_terms(study: Study, design: dict) -> tuple[str, str]:
+    """The objective's terms, and the PC-Kriging constraint against phi_adm, as text."""
+    k = study.analysis.design.k_sigma
+    value = design["phi_pck_mean"] - k * design["phi_pck_std"]
+    side = ">=" if value >= study.phi_adm else "<"
+    return (f"cost c = {design['cost']:.4g}, phi_PCE = {design['phi_pce']:.4g}, objective = {design['objective']:.4g}",
+            f"PCK mu - {k:g} sigma = {value:.4g} {side} phi_adm = {study.phi_adm:g} "
+            f"({'feasible' if design['feasible'] else 'infeasible'})")
+
+
+def design_optimum(study: Study, design: dict, path: Path) -> Path:
+    """The optimal design (Eq. 3.12, ``design`` as in summary.json): each controlled theta's optimum in its
+    allowed range (nominal marked), the objective terms and the constraint in the title."""
+    plt = _plt()
+    rows = _design_rows(study, design)
+    fig, axes = plt.subplots(len(rows), 1, figsize=(8, 0.9 + 1.1 * len(rows)), squeeze=False)
+    for ax, (name, lo, hi, nominal, best) in zip(axes[:, 0], rows):
+        ax.barh(0, hi - lo, left=lo, height=0.4, color="0.85", label="allowed range")
+        ax.plot([nominal], [0], "k|", ms=18, mew=2, label="nominal")
+        ax.plot([best], [0], "rD", ms=8, label="optimum")
+        ax.annotate(f"{best:.4g}", (best, 0), xytext=(0, 9), textcoords="offset points", ha="center")
+        ax.set_xlim(lo - 0.05 * (hi - lo), hi + 0.05 * (hi - lo))
+        ax.set_ylim(-0.6, 0.6)
+        ax.set_yticks([0], [name])
+    axes[0, 0].legend(fontsize=8, loc="lower right", bbox_to_anchor=(1, 1), ncol=3, frameon=False)
+    fig.suptitle("\n".join(_design_terms(study, design)), fontsize=9)
+    return _save(fig, path)
+
+
+def _figure(path: Path) -> str:
+    return f'<figure><img src="{path.name}" style="max-width:100%"><figcaption>{path.stem}</figcaption></figure>'
+
+
+def _design_section(study: Study, design: dict | None, out: Path) -> str:
+    """HTML of the optimal design: its figure (written to ``out``) and numbers; empty without a design."""
+    if design is None:
+        return ""
+    cells = "".join(f"<tr><td>{html.escape(name)}</td>{''.join(f'<td>{v:.6g}</td>' for v in values)}</tr>"
+                    for name, *values in _design_rows(study, design))
+    figure = _figure(design_optimum(study, design, out / "design.png"))
+    terms = html.escape("; ".join(_design_terms(study, design)))
+    return (f"<h2>Optimal control-system design (Eq. 3.12)</h2>{figure}<table border=1 cellpadding=4><tr>"
+            "<th>theta</th><th>lower</th><th>upper</th><th>nominal</th><th>optimum</th></tr>"
+            f"{cells}</table><p>{terms}; {html.escape(design['message'])}</p>")
+
+
 def write_report(study: Study, result, out: Path) -> Path:  # noqa: ANN001
     """All figures and ``report.html`` in ``out``."""
     figures = []
@@ -148,8 +202,7 @@ def write_report(study: Study, result, out: Path) -> Path:  # noqa: ANN001
                     enrichment(study, result.X, n_design, study.analysis.maps, out / "enrichment.png", result.bounds)]
     ts = series(study, out, result.summary["series"], out / "series.png")
     figures += [ts] if ts else []
-    body = "".join(f'<figure><img src="{p.name}" style="max-width:100%"><figcaption>{p.stem}</figcaption></figure>'
-                   for p in figures)
+    body = "".join(map(_figure, figures)) + _design_section(study, result.summary.get("design"), out)
     text = html.escape(json.dumps(result.summary, indent=2))
     page = (f"<!doctype html><html><head><meta charset='utf-8'><title>fmicpem fidelity: {html.escape(str(study.path))}"
             f"</title></head><body style='font-family:sans-serif;max-width:1100px;margin:auto'>"
