@@ -248,3 +248,33 @@ def test_execution_package_imports_no_master_fmu_or_numerical_code():
     code = ("import sys, fmicpem.execution; print(sorted(m for m in sys.modules if m.startswith(('fmicpem.master',"
             " 'fmicpem.fmu', 'numpy', 'pandas', 'openturns', 'fmpy', 'distributed'))))")
     assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout == "[]\n"
+
+
+_ORPHAN_DRIVER = """
+import os, sys, time
+from fmicpem.execution.backends import LocalPool
+pool = LocalPool(1)
+print(pool._pool.submit(os.getpid).result(), flush=True)
+future = pool._pool.submit(time.sleep, 60)  # the worker is busy in a task when the driver dies
+time.sleep(60)
+"""
+
+
+def test_pool_workers_exit_when_the_driver_is_killed(tmp_path):
+    """SIGKILL of the driving process (a study killed mid-way) takes its local pool's worker with it within a
+    few seconds (fmicpem.execution.backends.PARENT_POLL), instead of leaving an orphan running its task."""
+    driver = subprocess.Popen([sys.executable, "-c", _ORPHAN_DRIVER], stdout=subprocess.PIPE, text=True,
+                              cwd=tmp_path)
+    worker = int(driver.stdout.readline())
+    os.kill(worker, 0)  # alive while the driver lives
+    driver.kill()
+    driver.wait()
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        try:
+            os.kill(worker, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.2)
+    os.kill(worker, signal.SIGKILL)
+    pytest.fail(f"worker {worker} outlived its killed driver by 10 s")

@@ -15,6 +15,7 @@ import logging
 import multiprocessing
 import os
 import signal
+import threading
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor, wait
@@ -103,9 +104,23 @@ def isolate(fn: Callable[[Task], dict], tasks: list[Task], timeout: float | None
     return [_collect(task, process, receiver, deadline, timeout) for task, process, receiver in running]
 
 
+PARENT_POLL = 1.0  # s between a pool worker's checks that the process that started it is alive
+
+
+def _exit_with_parent(parent: int) -> None:
+    """Pool-worker initializer: a daemon thread ends the worker once ``parent`` (the driver's pid) is gone,
+    e.g. killed by SIGKILL, instead of leaving an orphan that finishes its run and then waits forever."""
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(PARENT_POLL)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
 class LocalPool:
     """``ProcessPoolExecutor`` of ``workers`` spawned processes (no fork: FMU libraries and OpenTURNS' threads
-    start clean), started with one thread per numerical library."""
+    start clean), started with one thread per numerical library; a worker exits when the driver dies."""
 
     shared_fate = True
 
@@ -116,7 +131,8 @@ class LocalPool:
 
     def _start(self) -> ProcessPoolExecutor:
         with single_threaded_env():  # every worker is spawned now, inheriting the environment
-            pool = ProcessPoolExecutor(self.slots, mp_context=self._context)
+            pool = ProcessPoolExecutor(self.slots, mp_context=self._context, initializer=_exit_with_parent,
+                                       initargs=(os.getpid(),))
             try:
                 wait([pool.submit(os.getpid) for _ in range(self.slots)])[0].pop().result()
             except BrokenProcessPool:
