@@ -147,10 +147,11 @@ def integral(alpha: ot.Distribution, tau: ot.Distribution, a_lo: CubicSpline, a_
     return quad(integrand, lo, hi, points=[0.5 * (lo + hi)], epsabs=1e-10, limit=200)[0]
 
 
-def akmcs_from_docs() -> str:
-    """The AK-MCS row 'P[phi < 0.70]' of docs/oscillator_study.md (value and CI as written there)."""
-    match = re.search(r"^\| P\[phi < 0\.70\] \| ([^|]+) \|", DOC.read_text(), re.M)
-    return match.group(1).strip() if match else "(not found)"
+def akmcs_from_docs() -> tuple[str, str]:
+    """The AK-MCS rows 'P[phi < 0.70]' and 'co-simulations' of docs/oscillator_study.md, as written there."""
+    text = DOC.read_text()
+    rows = [re.search(rf"^\| {label} \| ([^|]+) \|", text, re.M) for label in (r"P\[phi < 0\.70\]", "co-simulations")]
+    return tuple(row.group(1).strip() if row else "(not found)" for row in rows)
 
 
 def main() -> None:
@@ -199,7 +200,8 @@ def main() -> None:
     print(f"\nRoot-curve shift of the bracket: {shift:.2e} in alpha ({shift / sigma:.3f} sigma) = LOO spline error "
           f"{shift - d_red - XTOL:.2e} + reduction {d_red:.1e} + tolerance {XTOL:.0e}\n")
     print("| method | P[phi < 0.70] | 95 % interval | co-simulations |\n|---|---|---|---|")
-    print(f"| AK-MCS (docs/oscillator_study.md) | {akmcs_from_docs()} | | 388 |")
+    pf_doc, runs_doc = akmcs_from_docs()
+    print(f"| AK-MCS (docs/oscillator_study.md) | {pf_doc} | | {runs_doc} |")
     print(f"| crude MC via the reduction, N = {n:.0e}, seed {args.seed} | {fails['central'] / n:.5f} "
           f"({fails['central']} failures) | [{ci[0]:.5f}, {ci[1]:.5f}] | {n_runs} |")
     print(f"| interpolation bracket (MC, same draws) | | [{fails['low'] / n:.5f}, {fails['high'] / n:.5f}] | |")
