@@ -7,25 +7,40 @@ delta / 2): P_f from mu_g <= 0 (2.49), P_f^+ from D_f^+ = {mu_g - k sigma <= 0} 
 D_f^- = {mu_g + k sigma <= 0} (2.54). It stops when P_f^+ - P_f^- <= ``tolerance`` P_f (thesis: 5 % in Sec.
 2.3.4, 1 % in Sec. 3.2.3) with the population's coefficient of variation sqrt((1 - P_f) / (n P_f)) at most
 ``cov_target`` (or the population at ``n_mc_max``) on ``stop_steps`` consecutive steps, or when ``budget`` new
-evaluations are spent. One step is the thesis's rule; it can stop confidently wrong when the initial design
-misses a failure branch (the surrogate's margin is then narrow where it has never seen the branch), so by
-default a second step must agree after one more batch. Until it stops, K = ``batch_size`` new points are
-picked in the limit-state margin L = D_f^+ minus D_f^- (2.55): k-means clustering (k-means++ start, seeded)
-of the margin points, in each cluster the point of largest misclassification probability P_m = Phi(-|mu_g| /
-sigma) (2.52), and ``evaluate`` is called once with the K points (the caller may run them in parallel). With
-K or fewer points in the margin (thesis Sec. 5.2.2, where phi_adm was raised by hand), all of them are taken
-and the rest filled by the largest P_m outside the margin; the step's ``selection`` records it.
+evaluations are spent. P_f^+ = 0 (no population point in D_f^+) never meets the bounds criterion: a design
+that has not seen a failure keeps enriching until the budget is spent, and then reports only an upper bound
+of P_f (the Clopper-Pearson upper end on the population, ``AKMCSResult.failure_found`` False). One step is
+the thesis's rule; it can stop confidently wrong when the initial design misses a failure branch (the
+surrogate's margin is then narrow where it has never seen the branch), so by default a second step must
+agree after one more batch. Until it stops, K = ``batch_size`` new points are picked in the limit-state
+margin L = D_f^+ minus D_f^- (2.55): k-means clustering (k-means++ start, seeded) of the margin points, in
+each cluster the point of largest misclassification probability P_m = Phi(-|mu_g| / sigma) (2.52), and
+``evaluate`` is called once with the K points (the caller may run them in parallel). With K or fewer points
+in the margin (thesis Sec. 5.2.2, where phi_adm was raised by hand), all of them are taken and the rest
+filled by the largest P_m outside the margin; the step's ``selection`` records it.
 
 The population grows in stages (chunks of ``chunk_size``, regenerated from the seed at each step, so memory
-stays bounded: about 10 chunk-sized arrays whatever n_mc): when the bounds criterion holds but the CoV is
-above target, it grows to (1 - P_f) / (cov_target^2 P_f) points (10-fold when P_f = 0). The confidence
-interval of P_f combines both errors: [Clopper-Pearson lower bound of P_f^-, upper bound of P_f^+] at level
-``confidence``.
+stays bounded: about 10 chunk-sized arrays whatever n_mc): within a step, when the bounds criterion holds but
+the CoV is above target, it grows to (1 - P_f) / (cov_target^2 P_f) points, and while P_f^+ = 0 it grows
+10-fold (looking for a failure), both up to ``n_mc_max``. The next step starts from the size the step's P_f
+calls for (at most the size it used, at least ``n_mc_initial``), so a population grown while P_f was small
+shrinks once P_f is larger. The confidence interval of P_f combines both errors: [Clopper-Pearson lower bound
+of P_f^-, upper bound of P_f^+] at level ``confidence``.
+
+Resume: :meth:`AKMCS.run` with an :class:`AKMCSJournal` records every step that added points (its entry,
+the selected points and the PCK's length scales, with what it was computed from); a rerun with the same
+inputs replays those steps without fit or scan, passing their points straight to ``evaluate``, and fits only
+from the first step not recorded. The result is bitwise that of an uninterrupted run.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+import hashlib
+import json
+import os
+import warnings
+from dataclasses import asdict, dataclass, fields, is_dataclass, replace
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -144,18 +159,30 @@ class AKMCSResult:
     seed: int
     confidence: float
 
+    @property
+    def failure_found(self) -> bool:
+        """False when no population point lay in D_f^+ (P_f^+ = 0): P_f is then only bounded by ``ci[1]``."""
+        return self.pf_upper > 0
+
     def table(self) -> pd.DataFrame:
         """The history, one row per step."""
         return pd.DataFrame([asdict(s) for s in self.history])
 
     def verdict(self, eps_adm: float) -> RobustnessVerdict:
-        """Probabilistic robust fidelity P_f < eps_adm (RQ2), judged on the confidence interval."""
+        """Probabilistic robust fidelity P_f < eps_adm (RQ2), judged on the confidence interval (with no
+        failure found, on its upper bound alone)."""
         lo, hi = self.ci
         robust = True if hi < eps_adm else False if lo >= eps_adm else None
         text = {True: "robust", False: "not robust", None: "undecided (the CI contains eps_adm)"}[robust]
-        return RobustnessVerdict(robust, self.pf, self.ci, eps_adm,
-                                 f"P_f = {self.pf:.3g}, {self.confidence:.0%} CI [{lo:.3g}, {hi:.3g}] vs "
-                                 f"eps_adm = {eps_adm:.3g}: {text}")
+        estimate = (f"P_f = {self.pf:.3g}, {self.confidence:.0%} CI [{lo:.3g}, {hi:.3g}]" if self.failure_found
+                    else no_failure_text(hi, self.history[-1].n_mc, self.confidence))
+        return RobustnessVerdict(robust, self.pf, self.ci, eps_adm, f"{estimate} vs eps_adm = {eps_adm:.3g}: {text}")
+
+
+def no_failure_text(upper: float, n: int, confidence: float) -> str:
+    """The status of a run whose population of ``n`` points has none in D_f^+ (``upper``: the CI's upper end)."""
+    return (f"no failure found: P_f < {upper:.3g} ({confidence:.0%} upper bound, Clopper-Pearson on {n} "
+            "points)")
 
 
 class _Scan:
@@ -191,16 +218,77 @@ class _Scan:
         return float(np.sqrt((self.n - self.fail) / (self.n * self.fail))) if self.fail else np.inf
 
 
+def describe(value: object) -> object:
+    """A JSON-able description of ``value`` with exact floats: dataclasses field by field, OpenTURNS
+    distributions by their marginals' class names and parameters, anything else by its repr."""
+    if isinstance(value, (ot.Distribution, ot.DistributionImplementation)):
+        marginals = (value.getMarginal(i).getImplementation() for i in range(value.getDimension()))
+        return [[m.getClassName(), list(m.getParameter())] for m in marginals]
+    if is_dataclass(value):
+        return {f.name: describe(getattr(value, f.name)) for f in fields(value)}
+    return repr(value)
+
+
+class AKMCSJournal:
+    """The steps of an AK-MCS run that added points, one JSON line each in ``path``, for a rerun to skip.
+
+    A line holds the step's :class:`AKMCSStep`, the points it selected, the PCK's length scales (the next
+    fit's extra start) and its ``basis``: what it was computed from (settings, seed, batch size, number of
+    evaluations, hash of X and Y). Floats are written by repr, so they read back bitwise. ``fresh``: start
+    an empty journal (the file is emptied at once); ``log`` receives the one-line warning when a step's basis
+    does not match (default: :func:`warnings.warn`). The file is rewritten whole and renamed at every step,
+    so a kill leaves the previous version.
+    """
+
+    def __init__(self, path: str | os.PathLike, fresh: bool = False, log: Callable[[str], None] | None = None):
+        self.path = Path(path)
+        self.log = log or (lambda text: warnings.warn(text, stacklevel=3))
+        self.entries: list[dict] = []
+        if fresh or not self.path.exists():
+            self._write()
+        else:
+            self.entries = [json.loads(line) for line in self.path.read_text().splitlines() if line]
+
+    def replay(self, step: int, basis: dict) -> tuple[AKMCSStep, np.ndarray, np.ndarray] | None:
+        """Step ``step`` as recorded (entry, selected points, length scales) if it was computed from ``basis``;
+        None if not recorded. A mismatch drops that step and every later one, with a warning naming what
+        differs."""
+        if step >= len(self.entries):
+            return None
+        entry = self.entries[step]
+        differ = [key for key, value in basis.items() if entry["basis"].get(key) != value]
+        if differ:
+            self.log(f"warning: AK-MCS journal {self.path}: step {step} was computed from other "
+                     f"{', '.join(differ)}: steps {step}-{len(self.entries) - 1} are recomputed")
+            del self.entries[step:]
+            self._write()
+            return None
+        return AKMCSStep(**entry["step"]), np.array(entry["x_new"], dtype=float), np.array(entry["scale"], dtype=float)
+
+    def record(self, step: int, basis: dict, entry: AKMCSStep, X_new: np.ndarray, scale: np.ndarray) -> None:
+        """Keep step ``step`` (replacing it and any later one)."""
+        self.entries[step:] = [{"basis": basis, "step": asdict(entry), "x_new": X_new.tolist(),
+                                "scale": scale.tolist()}]
+        self._write()
+
+    def _write(self) -> None:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        temporary = self.path.with_name(self.path.name + ".tmp")
+        temporary.write_text("".join(json.dumps(e) + "\n" for e in self.entries))
+        os.replace(temporary, self.path)
+
+
 @dataclass
 class AKMCS:
     """AK-MCS with PC-Kriging for inputs ``distribution`` and criterion ``limit_state`` (see module doc).
 
     ``batch_size`` K points per step; ``budget``: most new evaluations (besides the initial design);
-    ``tolerance``: of the bounds criterion; ``n_mc_initial`` / ``n_mc_max``: population sizes (multiples of
-    ``chunk_size``); ``pck``: the PC-Kriging fitter (its seed is replaced by one derived from ``seed`` at
-    every step); ``delta``: the margin's k = Phi^-1(1 - delta / 2); ``keep``: how many candidates of largest
-    P_m the scan keeps for the selection; ``stop_steps``: consecutive steps that must meet the stop rule (1:
-    stop at the first).
+    ``tolerance``: of the bounds criterion; ``n_mc_initial`` / ``n_mc_max``: population sizes (points), each
+    rounded up to whole chunks of ``chunk_size`` points (n_mc_initial = 150_000 with chunks of 100_000 scans
+    200_000); ``pck``: the PC-Kriging fitter (its seed is replaced by one derived from ``seed`` at every step);
+    ``delta``: the margin's k = Phi^-1(1 - delta / 2); ``keep``: how many candidates of largest P_m the scan
+    keeps for the selection; ``stop_steps``: consecutive steps that must meet the stop rule (1: stop at the
+    first).
     """
 
     distribution: ot.Distribution
@@ -222,6 +310,31 @@ class AKMCS:
     def __post_init__(self) -> None:
         if self.stop_steps < 1:
             raise ValueError(f"AKMCS: stop_steps must be >= 1, got {self.stop_steps}")
+        if self.chunk_size < 1 or self.n_mc_initial < 1:
+            raise ValueError(f"AKMCS: chunk_size and n_mc_initial must be >= 1, got {self.chunk_size} and "
+                             f"{self.n_mc_initial}")
+        if self.n_mc_max < self.n_mc_initial:
+            raise ValueError(f"AKMCS: n_mc_max must be >= n_mc_initial ({self.n_mc_initial}), got {self.n_mc_max}")
+
+    @property
+    def _initial_chunks(self) -> int:
+        return -(-self.n_mc_initial // self.chunk_size)
+
+    @property
+    def _max_chunks(self) -> int:
+        return -(-self.n_mc_max // self.chunk_size)
+
+    def _chunks_for(self, pf: float) -> int:
+        """Chunks giving P_f > 0 the coefficient of variation ``cov_target``: (1 - P_f) / (cov_target^2 P_f)
+        points, rounded up."""
+        return -(-int((1 - pf) / (self.cov_target ** 2 * pf)) // self.chunk_size)
+
+    def _start_chunks(self, previous: AKMCSStep) -> int:
+        """Chunks the step after ``previous`` starts from: what its P_f calls for, at most what it used (all
+        of it when P_f = 0), at least n_mc_initial's."""
+        used = previous.n_mc // self.chunk_size
+        wanted = self._chunks_for(previous.pf) if previous.pf > 0 else used
+        return max(self._initial_chunks, min(used, wanted))
 
     def _population(self, chunk: int) -> np.ndarray:
         """Population chunk ``chunk``: OpenTURNS' sampler (4x faster than quantile mapping) seeded with
@@ -242,54 +355,86 @@ class AKMCS:
         return scan
 
     def _estimate(self, model: PCKResult, chunks: int) -> tuple[_Scan, int, bool]:
-        """Scan ``chunks`` population chunks; while the bounds criterion holds and the CoV is above target,
-        grow the population. Returns the scan, the chunks used and whether the bounds criterion holds."""
-        max_chunks = max(chunks, self.n_mc_max // self.chunk_size)
+        """Scan ``chunks`` population chunks; grow the population while the bounds criterion holds with the
+        CoV above target, or while P_f^+ = 0. Returns the scan, the chunks used and whether the bounds
+        criterion holds (never with P_f^+ = 0)."""
         scan = self._scan(model, range(chunks), _Scan(self.keep, self.distribution.getDimension()))
         while True:
             pf, lower, upper = scan.pf
-            bounds_ok = upper - lower <= self.tolerance * pf
-            if not bounds_ok or scan.cov <= self.cov_target or chunks >= max_chunks:
+            bounds_ok = upper > 0 and upper - lower <= self.tolerance * pf
+            if not (bounds_ok or upper == 0) or scan.cov <= self.cov_target or chunks >= self._max_chunks:
                 return scan, chunks, bounds_ok
-            wanted = (1 - pf) / (self.cov_target ** 2 * pf) if pf > 0 else 10 * scan.n
-            grown = min(max_chunks, max(chunks + 1, -(-int(wanted) // self.chunk_size)))
+            wanted = self._chunks_for(pf) if pf > 0 else 10 * chunks
+            grown = min(self._max_chunks, max(chunks + 1, wanted))
             scan, chunks = self._scan(model, range(chunks, grown), scan), grown
 
-    def run(self, X: np.ndarray, Y: np.ndarray, evaluate: Evaluate) -> AKMCSResult:
+    def _assess(self, model: PCKResult, step: int, n_evaluations: int, chunks: int,
+                streak: int) -> tuple[AKMCSStep, _Scan]:
+        """Step ``step``'s estimate from ``model`` on a population starting at ``chunks`` chunks, after
+        ``streak`` consecutive steps meeting the stop rule."""
+        scan, chunks, bounds_ok = self._estimate(model, chunks)
+        streak = streak + 1 if bounds_ok and (scan.cov <= self.cov_target or chunks >= self._max_chunks) else 0
+        pf, lower, upper = scan.pf
+        ci = (clopper_pearson(scan.lower, scan.n, self.confidence)[0],
+              clopper_pearson(scan.upper, scan.n, self.confidence)[1])
+        return AKMCSStep(step, n_evaluations, scan.n, pf, lower, upper, ci[0], ci[1], scan.cov,
+                         scan.upper - scan.lower, model.pce.loo_error, bounds_ok, streak), scan
+
+    def _select(self, scan: _Scan, X: np.ndarray, step: int, k: int, scale: np.ndarray) -> tuple[np.ndarray, str]:
+        """``k`` new points among the scan's candidates not yet in X, and how they were chosen."""
+        seen = {row.tobytes() for row in X}
+        fresh = np.array([row.tobytes() not in seen for row in scan.points], dtype=bool)
+        idx, note = select_batch(scan.points[fresh], scan.pm[fresh], scan.in_margin[fresh], k,
+                                 _rng(self.seed, 2, step), scale)
+        return scan.points[fresh][idx], note
+
+    def _basis(self, X: np.ndarray, Y: np.ndarray, k: int) -> dict:
+        """What a step computes from, for :class:`AKMCSJournal`: the settings but budget and seed (hashed),
+        seed, batch size ``k``, number of evaluations and hash of X and Y."""
+        settings = {key: v for key, v in describe(self).items() if key not in ("budget", "seed")}
+        return {"settings": hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:16],
+                "seed": int(self.seed), "batch": k, "n_evaluations": len(Y),
+                "X and Y": hashlib.sha256(X.tobytes() + Y.tobytes()).hexdigest()[:16]}
+
+    def run(self, X: np.ndarray, Y: np.ndarray, evaluate: Evaluate, journal: AKMCSJournal | None = None) -> AKMCSResult:
         """Enrich the evaluated design (X (n, d), Y (n,), thesis Step 1) through ``evaluate`` (called with
-        (K, d) arrays, returning (K,) values of phi) until convergence or the budget."""
+        (K, d) arrays, returning (K,) values of phi) until convergence or the budget. ``journal``: steps
+        recorded there from the same inputs are replayed without fit or scan; new steps are recorded."""
         check_independent(self.distribution)
         X, Y = _as_xy(X, Y)
         fitter = self.pck or PCK(self.distribution)
-        scale = np.asarray(self.distribution.getStandardDeviation())
-        chunks = max(1, -(-self.n_mc_initial // self.chunk_size))
+        spread = np.asarray(self.distribution.getStandardDeviation())
         history: list[AKMCSStep] = []
-        model, added, step, streak = None, 0, 0, 0
+        added, step, streak, chunks, scale = 0, 0, 0, self._initial_chunks, None
         while True:
-            model = replace(fitter, seed=child_seed(self.seed, 3, step)).fit(
-                X, Y, start_scale=None if model is None else model.scale)
-            scan, chunks, bounds_ok = self._estimate(model, chunks)
-            streak = streak + 1 if bounds_ok and (scan.cov <= self.cov_target or scan.n >= self.n_mc_max) else 0
-            converged = streak >= self.stop_steps
-            pf, lower, upper = scan.pf
-            ci = (clopper_pearson(scan.lower, scan.n, self.confidence)[0],
-                  clopper_pearson(scan.upper, scan.n, self.confidence)[1])
-            entry = AKMCSStep(step, len(Y), scan.n, pf, lower, upper, ci[0], ci[1], scan.cov,
-                              scan.upper - scan.lower, model.pce.loo_error, bounds_ok, streak)
-            if converged or added >= self.budget:
-                history.append(entry)
-                break
-            seen = {row.tobytes() for row in X}
-            fresh = np.array([row.tobytes() not in seen for row in scan.points], dtype=bool)
-            idx, note = select_batch(scan.points[fresh], scan.pm[fresh], scan.in_margin[fresh],
-                                     min(self.batch_size, self.budget - added), _rng(self.seed, 2, step), scale)
-            X_new = scan.points[fresh][idx]
+            k = min(self.batch_size, self.budget - added)
+            basis = self._basis(X, Y, k)
+            done = journal.replay(step, basis) if journal is not None and k > 0 else None
+            if done is None:
+                model = replace(fitter, seed=child_seed(self.seed, 3, step)).fit(X, Y, start_scale=scale)
+                entry, scan = self._assess(model, step, len(Y), chunks, streak)
+                if entry.streak >= self.stop_steps or k <= 0:
+                    history.append(entry)
+                    break
+                X_new, note = self._select(scan, X, step, k, spread)
+                entry, scale = replace(entry, n_added=len(X_new), selection=note), model.scale
+                if journal is not None:
+                    journal.record(step, basis, entry, X_new, scale)
+            else:
+                entry, X_new, scale = done
             Y_new = np.asarray(evaluate(X_new), dtype=float).ravel()
             if Y_new.shape != (len(X_new),) or not np.isfinite(Y_new).all():
                 raise ValueError(f"evaluate returned {Y_new.shape} values (finite: {np.isfinite(Y_new).all()}) "
                                  f"for {len(X_new)} points")
-            history.append(replace(entry, n_added=len(X_new), selection=note))
+            history.append(entry)
             X, Y, added, step = np.vstack([X, X_new]), np.concatenate([Y, Y_new]), added + len(X_new), step + 1
-        return AKMCSResult(entry.pf, (entry.ci_low, entry.ci_high), entry.pf_lower, entry.pf_upper, converged,
-                           "converged" if converged else "budget spent", tuple(history), X, Y, model,
-                           self.limit_state, self.seed, self.confidence)
+            streak, chunks = entry.streak, self._start_chunks(entry)
+        return self._result(entry, tuple(history), X, Y, model)
+
+    def _result(self, last: AKMCSStep, history: tuple[AKMCSStep, ...], X: np.ndarray, Y: np.ndarray,
+                model: PCKResult) -> AKMCSResult:
+        converged = last.streak >= self.stop_steps
+        reason = ("converged" if converged else "budget spent" if last.pf_upper > 0
+                  else no_failure_text(last.ci_high, last.n_mc, self.confidence))
+        return AKMCSResult(last.pf, (last.ci_low, last.ci_high), last.pf_lower, last.pf_upper, converged, reason,
+                           history, X, Y, model, self.limit_state, self.seed, self.confidence)
