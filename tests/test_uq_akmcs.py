@@ -1,5 +1,6 @@
 """AK-MCS (fmicpem.uq.akmcs): P_f against crude Monte Carlo on thesis Example 12 and on the four-branch
-function, batch selection, budget stop, seeds, RQ2 verdict."""
+function, batch selection, budget stop, seeds, RQ2 verdict, no failure found, population sizes, resume from the
+journal."""
 
 from dataclasses import asdict, replace
 
@@ -7,7 +8,7 @@ import numpy as np
 import openturns as ot
 import pytest
 
-from fmicpem.uq.akmcs import AKMCS, clopper_pearson, select_batch
+from fmicpem.uq.akmcs import AKMCS, AKMCSJournal, clopper_pearson, select_batch
 from fmicpem.uq.design import nested_lhs
 from fmicpem.uq.limit_state import LimitState
 from fmicpem.uq.pce import SparsePCE
@@ -35,15 +36,15 @@ def crude_mc(f, n_chunks, seed=123, chunk=1_000_000):
     return sum(np.count_nonzero(f(gen.standard_normal((chunk, 2))) <= 0) for _ in range(n_chunks)) / (n_chunks * chunk)
 
 
-def run(f, calls, limit=LimitState(0.0), **kw):
-    design = nested_lhs(DIST, 16, seed=0)
+def run(f, calls, limit=LimitState(0.0), journal=None, initial=16, design_seed=0, **kw):
+    design = nested_lhs(DIST, initial, seed=design_seed)
 
     def evaluate(x):
         calls.append(x.shape)
         return f(x)
 
     options = dict(batch_size=8, pck=FITTER, seed=1, budget=200) | kw
-    return AKMCS(DIST, limit, **options).run(design.x, f(design.x), evaluate)
+    return AKMCS(DIST, limit, **options).run(design.x, f(design.x), evaluate, journal)
 
 
 def test_example_12_pf_within_its_confidence_interval():
@@ -147,3 +148,124 @@ def test_failure_above_mirrors_failure_below():
     below = run(example_12, [], cov_target=0.2, n_mc_initial=200_000)
     above = run(lambda x: -example_12(x), [], limit=LimitState(0.0, "above"), cov_target=0.2, n_mc_initial=200_000)
     assert above.converged and above.pf == pytest.approx(below.pf, rel=0.02) and above.pf > 0
+
+
+def tiny_failure(x):
+    """Failure x1 >= 5.5 (P_f = 1.9e-8): linear, so the PCK fits it exactly and no population point fails."""
+    return 5.5 - x[:, 0]
+
+
+def test_no_failure_found_keeps_enriching_and_reports_an_upper_bound():
+    """P_f^+ = 0 at every step: the bounds criterion (0 <= 0) is not met, so the run does not converge at
+    step 0 but spends its budget; the population grows to n_mc_max (250_000 rounded up to 3 chunks) looking
+    for a failure, and the result is the Clopper-Pearson upper bound on it, in the reason and the verdict."""
+    calls = []
+    result = run(tiny_failure, calls, budget=16, n_mc_initial=100_000, n_mc_max=250_000, chunk_size=100_000)
+    assert not result.converged and not result.failure_found and len(calls) == 2 and len(result.Y) == 32
+    assert all(h.pf_upper == 0 and not h.bounds_converged and h.streak == 0 for h in result.history)
+    assert [h.n_mc for h in result.history] == [300_000] * 3
+    hi = clopper_pearson(0, 300_000)[1]
+    assert result.ci == (0.0, hi) and 1.9e-8 < hi < 1.3e-5
+    assert result.reason == f"no failure found: P_f < {hi:.3g} (95% upper bound, Clopper-Pearson on 300000 points)"
+    robust, undecided = result.verdict(1e-3), result.verdict(1e-6)
+    assert robust.robust is True and robust.message.startswith(result.reason) and "P_f = 0" not in robust.message
+    assert undecided.robust is None and "undecided" in undecided.message
+
+
+def test_population_starts_from_what_the_previous_pf_calls_for():
+    """Four-branch from 8 points (seed 3, P_f^+ = 0 at step 0): step 0 grows to n_mc_max = 1e6 looking for a
+    failure (the one-step rule used to stop there with P_f = 0), step 1 starts from that size (P_f = 0 calls
+    for no less) and finds the failure branch, and step 2 shrinks to the (1 - P_f) / (cov^2 P_f) points that
+    step 1's P_f calls for, rounded up to chunks; sizes that are not multiples of chunk_size round up, and
+    n_mc_max below n_mc_initial is refused."""
+    result = run(four_branch, [], initial=8, design_seed=3, batch_size=4, budget=8, seed=3, n_mc_max=1_000_000)
+    first, second, third = result.history
+    assert first.pf_upper == 0 and first.n_mc == 1_000_000 and first.n_added == 4
+    assert second.pf > 0 and second.n_mc == 1_000_000
+    wanted = (1 - second.pf) / (0.05 ** 2 * second.pf)
+    assert third.n_mc == max(100_000, -(-int(wanted) // 100_000) * 100_000) < second.n_mc
+    odd = run(tiny_failure, [], budget=0, n_mc_initial=150_000, n_mc_max=250_000, chunk_size=100_000)
+    assert [h.n_mc for h in odd.history] == [300_000]  # starts at 2 chunks, grows to 3 (P_f^+ = 0)
+    with pytest.raises(ValueError, match="n_mc_max must be >= n_mc_initial"):
+        AKMCS(DIST, LimitState(0.0), n_mc_initial=200_000, n_mc_max=100_000)
+
+
+@pytest.fixture
+def fits(monkeypatch):
+    """Counts PCK fits."""
+    count = []
+    original = PCK.fit
+
+    def counting(self, *args, **kwargs):
+        count.append(1)
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(PCK, "fit", counting)
+    return count
+
+
+def same(a, b):
+    """Bitwise the same AK-MCS result."""
+    return (a.pf == b.pf and a.ci == b.ci and a.reason == b.reason and np.array_equal(a.X, b.X)
+            and np.array_equal(a.Y, b.Y) and [asdict(h) for h in a.history] == [asdict(h) for h in b.history]
+            and np.array_equal(a.pck.scale, b.pck.scale))
+
+
+class Killed(Exception):
+    pass
+
+
+def test_resume_from_the_journal_replays_steps_without_fitting(tmp_path, fits):
+    """A run killed in its 4th batch, resumed with its journal, fits only from the killed step on (that step's
+    points were recorded before the kill: it is replayed too) and gives bitwise the uninterrupted run's
+    result; resuming the finished run fits once (the final model), calling evaluate with the same batches.
+    One BOBYQA start besides the previous step's length scales, so that the replayed scales matter."""
+    options = dict(budget=48, n_mc_initial=50_000, chunk_size=50_000, pck=replace(FITTER, n_starts=1))
+    reference = run(four_branch, [], **options)
+    steps = len(reference.history)
+    assert steps == 7 and len(fits) == steps
+
+    def killed_at_4th(x):
+        if len(calls) == 4:
+            raise Killed
+        return four_branch(x)
+
+    calls, path = [], tmp_path / "journal.jsonl"
+    with pytest.raises(Killed):
+        run(killed_at_4th, calls, journal=AKMCSJournal(path, fresh=True), **options)
+    assert len(path.read_text().splitlines()) == 4
+    del fits[:], calls[:]
+    resumed = run(four_branch, calls, journal=AKMCSJournal(path), **options)
+    assert same(resumed, reference) and len(fits) == steps - 4 and len(calls) == steps - 1
+    del fits[:], calls[:]
+    again = run(four_branch, calls, journal=AKMCSJournal(path), **options)
+    assert same(again, reference) and len(fits) == 1 and len(calls) == steps - 1
+    del fits[:]
+    run(four_branch, [], journal=AKMCSJournal(path, fresh=True), budget=0)
+    assert path.read_text() == "" and len(fits) == 1  # a fresh journal is empty: nothing to replay
+
+
+def test_journal_mismatch_recomputes_from_that_step_with_a_warning(tmp_path, fits):
+    """A journal step whose basis differs is never reused: other settings (tolerance) or another seed
+    invalidate it from step 0, other values of phi from the step that first sees them; one warning line
+    names what differs, and the result is that of a run without journal."""
+    options = dict(budget=24, n_mc_initial=50_000, chunk_size=50_000)
+    path = tmp_path / "journal.jsonl"
+    run(four_branch, [], journal=AKMCSJournal(path, fresh=True), **options)
+    for change, what in ((dict(tolerance=0.04), "settings"), (dict(seed=2), "seed")):
+        journal, messages = AKMCSJournal(path), []
+        journal.log = messages.append
+        del fits[:]
+        changed = run(four_branch, [], journal=journal, **options | change)
+        assert len(messages) == 1 and f"step 0 was computed from other {what}:" in messages[0]
+        assert same(changed, run(four_branch, [], **options | change)) and len(fits) == 2 * len(changed.history)
+        run(four_branch, [], journal=AKMCSJournal(path, fresh=True), **options)  # back to the reference
+
+    def shifted(x):  # phi differs from the 2nd batch on
+        return four_branch(x) + (1e-9 if len(calls) >= 2 else 0.0)
+
+    calls = []
+    with pytest.warns(UserWarning, match=r"step 2 was computed from other X and Y: steps 2-2 are recomputed"):
+        result = run(shifted, calls, journal=AKMCSJournal(path), **options)
+    calls = []
+    assert same(result, run(shifted, calls, **options))
