@@ -97,9 +97,36 @@ def test_optimal_design_respects_bounds_and_fidelity(analysis):
 
 
 def test_refuses_an_existing_analysis_without_resume(study, analysis):
-    """A second run into the same folder without --resume is refused in one line naming --resume."""
+    """A second run into the same folder without --resume is refused in one line naming --resume, and leaves
+    the AK-MCS journal as it was."""
+    journal = (analysis / "akmcs.jsonl").read_text()
     again = _cli("fidelity", str(study), "--out", str(analysis), "--quiet")
     assert again.returncode == 2 and "--resume" in again.stderr and len(again.stderr.strip().splitlines()) == 1
+    assert (analysis / "akmcs.jsonl").read_text() == journal
+
+
+def test_resume_replays_the_akmcs_journal_without_refitting(study, analysis, tmp_path, monkeypatch):
+    """The analysis's akmcs.jsonl holds one line per AK-MCS step that added runs; a copy resumed in-process
+    replays them: the PC-Kriging is fitted once (the final model, not once per step), no run is redone, and
+    the summary is the uninterrupted analysis's."""
+    from fmicpem.analysis import FidelityAnalysis
+    from fmicpem.uq import PCK
+
+    reference = json.loads((analysis / "summary.json").read_text())
+    added = [h for h in reference["reliability"]["history"] if h["n_added"]]
+    assert len((analysis / "akmcs.jsonl").read_text().splitlines()) == len(added) >= 1
+    out = tmp_path / "resumed"
+    shutil.copytree(analysis, out)
+    finished = sqlite3.connect(out / "runs.sqlite").execute("select key, finished from runs").fetchall()
+    fits, original = [], PCK.fit
+    monkeypatch.setattr(PCK, "fit", lambda self, *a, **k: fits.append(1) or original(self, *a, **k))
+    messages = []
+    mine = FidelityAnalysis(study, out, workers=2, resume=True, log=messages.append).run().summary
+    assert len(fits) == 1 and not [m for m in messages if m.startswith("warning:")]
+    assert sqlite3.connect(out / "runs.sqlite").execute("select key, finished from runs").fetchall() == finished
+    for s in (mine, reference):
+        s.pop("study"), s["evaluations"].pop("wall_time_s"), s.pop("series")
+    assert mine == reference
 
 
 def test_bounds_check_and_assess_use_the_surrogates(study, analysis, tmp_path):

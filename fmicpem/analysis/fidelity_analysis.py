@@ -8,7 +8,9 @@
 3. AK-MCS with PC-Kriging on the reliability indicator: P_f = P[phi < phi_adm] with its interval and history,
    the RQ2 verdict against eps_adm; the RQ3 admissible intervals and maps from the final PC-Kriging.
 The time series of the best, median and worst runs are kept. Everything lands in ``out``: ``runs.sqlite``,
-``summary.json``, ``surrogates.pkl`` (for ``fmicpem assess`` / ``bounds-check``), figures and ``report.html``.
+``akmcs.jsonl`` (the AK-MCS steps done: ``resume`` replays them without refitting, a fresh analysis starts it
+empty), ``summary.json``, ``surrogates.pkl`` (for ``fmicpem assess`` / ``bounds-check``), figures and
+``report.html``.
 """
 
 from __future__ import annotations
@@ -32,10 +34,11 @@ from fmicpem.analysis.values import indicator_values
 from fmicpem.execution import Store, make_tasks, record_series, run_batch
 from fmicpem.fidelity.indicators import PHI_MIN
 from fmicpem.study import Study
-from fmicpem.uq import (AKMCS, PCK, FidelityBounds, LimitState, SparsePCE, nested_lhs, optimal_design, pce_convergence,
-                        quantile_ranges)
+from fmicpem.uq import (AKMCS, PCK, AKMCSJournal, FidelityBounds, LimitState, SparsePCE, nested_lhs, optimal_design,
+                        pce_convergence, quantile_ranges)
 
 SURROGATES = "surrogates.pkl"
+JOURNAL = "akmcs.jsonl"
 Log = Callable[[str], None]
 
 
@@ -103,6 +106,7 @@ class FidelityAnalysis:
             raise ValueError(f"{self.out} already holds runs: pass --resume to continue that analysis, or "
                              "choose another folder")
         self._check_code(store)
+        journal = AKMCSJournal(self.out / JOURNAL, fresh=not self.resume, log=self.log)
         self._say("emulated system ...")
         reference = prepare_reference(study, self.out)
         task_fn = functools.partial(run_task, study_path=str(Path(self.study_path).resolve()),
@@ -131,7 +135,7 @@ class FidelityAnalysis:
                        pck=PCK(distribution, pce=fitter), seed=study.settings.seed)
             y = Y[study.reliability_indicator]
             ok = np.isfinite(y)
-            result.akmcs = ak.run(design.x[ok], y[ok], evaluate)
+            result.akmcs = ak.run(design.x[ok], y[ok], evaluate, journal)
             result.bounds = FidelityBounds(result.akmcs.pck, limit, study.nominal, quantile_ranges(distribution))
             if settings.design is not None:
                 self._say("optimal control-system design (Eq. 3.12)")

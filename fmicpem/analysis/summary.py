@@ -60,7 +60,8 @@ def summarise(study: Study, result, sizes, series: dict, budget: int) -> dict:  
         out["reliability"] = {
             "indicator": study.reliability_indicator, "phi_adm": study.phi_adm, "eps_adm": study.eps_adm,
             "pf": _round(ak.pf), "ci": [_round(c) for c in ak.ci], "pf_bounds": [_round(ak.pf_lower), _round(ak.pf_upper)],
-            "converged": bool(ak.converged), "reason": ak.reason, "budget": budget,
+            "converged": bool(ak.converged), "reason": ak.reason, "failure_found": ak.failure_found,
+            "budget": budget,
             "stop_steps": study.analysis.stop_steps,
             "history": [{k: (_round(v) if isinstance(v, float) else v) for k, v in row.items()}
                         for row in ak.table().to_dict("records")],

@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
              "indicators": {k: {"mean": v["mean"], "std": v["std"], "loo_error": v["loo_error"],
                                 "total_order": v["total_order"]} for k, v in s["indicators"].items()}}
     if "reliability" in s:
-        brief["reliability"] = {k: s["reliability"][k] for k in ("pf", "ci", "converged", "verdict")}
+        brief["reliability"] = {k: s["reliability"][k] for k in ("pf", "ci", "converged", "reason", "verdict")}
     if "design" in s:
         brief["design"] = s["design"]
     print(json.dumps(brief, indent=2))

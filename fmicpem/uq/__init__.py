@@ -19,7 +19,7 @@ seed gives the same numbers. Threads: nothing here changes thread settings; Open
 to 1 in the workers before importing.
 """
 
-from fmicpem.uq.akmcs import AKMCS, AKMCSResult, AKMCSStep, RobustnessVerdict
+from fmicpem.uq.akmcs import AKMCS, AKMCSJournal, AKMCSResult, AKMCSStep, RobustnessVerdict
 from fmicpem.uq.assess import Assessment, assess
 from fmicpem.uq.bounds import AdmissibleInterval, AdmissibleMap, Check, FidelityBounds
 from fmicpem.uq.design import NestedLHS, extend, nested_lhs, quantile_ranges, to_physical
@@ -28,7 +28,7 @@ from fmicpem.uq.limit_state import LimitState
 from fmicpem.uq.pce import MomentCheck, PCEConvergence, PCEResult, SparsePCE, check_moments, pce_convergence
 from fmicpem.uq.pck import PCK, PCKResult
 
-__all__ = ["AKMCS", "AKMCSResult", "AKMCSStep", "AdmissibleInterval", "AdmissibleMap", "Assessment", "Check",
-           "FidelityBounds", "LimitState", "MomentCheck", "NestedLHS", "OptimalDesign", "PCEConvergence",
+__all__ = ["AKMCS", "AKMCSJournal", "AKMCSResult", "AKMCSStep", "AdmissibleInterval", "AdmissibleMap", "Assessment",
+           "Check", "FidelityBounds", "LimitState", "MomentCheck", "NestedLHS", "OptimalDesign", "PCEConvergence",
            "PCEResult", "PCK", "PCKResult", "RobustnessVerdict", "SparsePCE", "assess", "check_moments", "extend",
            "nested_lhs", "optimal_design", "pce_convergence", "quantile_ranges", "to_physical"]
