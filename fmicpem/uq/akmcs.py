@@ -162,7 +162,7 @@ class AKMCSResult:
     @property
     def failure_found(self) -> bool:
         """False when no population point lay in D_f^+ (P_f^+ = 0): P_f is then only bounded by ``ci[1]``."""
-        return self.pf_upper > 0
+        return bool(self.pf_upper > 0)
 
     def table(self) -> pd.DataFrame:
         """The history, one row per step."""
