@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from fmicpem import scaling
-from fmicpem.examples.active_truncation import signal_loss_theta, study_path
+from fmicpem.examples.active_truncation import FORCE_FILTER, signal_loss_theta, study_path
+from fmicpem.examples.truncation_loop import loop_eigenvalues
 from fmicpem.study import load_study, make_excitation
 from fmicpem.study.fields import StudyError
 
@@ -91,6 +92,9 @@ def test_study_files_load_encode_table_5_1_and_differ_only_in_the_system():
     texts = {a: study_path(a).read_text() for a in ALPHAS}
     for a in ALPHAS:
         assert texts[a].replace(f'"alpha_{a}.ssd"', '"alpha_0.8.ssd"') == texts[0.8]
+        variant = study_path(a, "force_filter").read_text()
+        assert variant.partition("\n\n")[2].replace(f'"alpha_{a}_force_filter.ssd"', f'"alpha_{a}.ssd"') == \
+            texts[a].partition("\n\n")[2], a
     study = load_study(study_path(0.8))
     assert len(study.theta) == 12 and list(study.indicators) == ["phi_1", "phi_2", "phi_3"]
     dist = {p.name: p.distribution.params for p in study.theta}
@@ -126,3 +130,29 @@ def test_artefacts_give_finite_indicators_below_the_cap():
     for values in (study.evaluate(theta), study.evaluate(signal_loss_theta(study))):
         for name, v in values.items():
             assert np.isfinite(v.value) and -2.0 < v.value < 15.0 and v.flags == (), (name, v)
+
+
+def test_force_filter_removes_the_marginal_delay_loop():
+    """Loop gain from the FMUs' own M, K, C (fmicpem.examples.truncation_loop, independent of the master): at
+    the impedance-matched cut one eigenvalue of Y_1 Z_2 has modulus within 1 % of 1 from 12.5 to 45 Hz, so a
+    loop delay makes the coupling marginal there; the variant's 16 ms force low-pass brings every eigenvalue
+    below 0.97 from 5 to 50 Hz at every alpha."""
+    high = np.geomspace(5.0, 50.0, 40)
+    band = high[high >= 12.5]
+    for alpha in ALPHAS:
+        bare = np.abs(loop_eigenvalues(alpha, band)).max(axis=1)
+        assert np.all(np.abs(bare - 1.0) < 0.01) or alpha == 0.2 and np.all(bare > 0.99), (alpha, bare)
+        filtered = np.abs(loop_eigenvalues(alpha, high, FORCE_FILTER)).max(axis=1)
+        assert filtered.max() < 0.97, (alpha, filtered.max())
+
+
+def test_force_filter_variant_stabilises_a_delay_that_diverges_without_it():
+    """alpha = 0.5, delays 20 + 20 ms and no other artefact, 20 s: the Table 5.1 system diverges (the error
+    grows near 1 / (2 x 40 ms) = 12.5 Hz), the force-filter variant runs with phi_1 > 2 (about 25 s)."""
+    results = {}
+    for variant in ("", "force_filter"):
+        study = load_study(study_path(0.5, variant)).with_settings(t_end=20.0)
+        theta = dict(zip(study.names, study.nominal), delay_f=0.02, delay_v=0.02)
+        results[variant] = study.evaluate(theta)["phi_1"]
+    assert {"unstable", "failed"} & set(results[""].flags), results[""]
+    assert results["force_filter"].flags == () and results["force_filter"].value > 2.0, results["force_filter"]

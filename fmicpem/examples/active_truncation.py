@@ -62,6 +62,9 @@ READINGS: dict[str, Callable[[float, float, float], tuple[float, float]]] = {
 }
 SENSOR = [ArtefactSpec("gain", {"factor": [1.0, 1.0]}), ArtefactSpec("bias", {"value": [0.0, 0.0]}),
           ArtefactSpec("noise", {"variance": [0.0, 0.0]}), *SHARED]
+# Time constant [s, full scale] of the force low-pass of the "_force_filter" variants: 10 Hz full scale, 77 Hz
+# at model scale (a force transducer's amplifier / anti-aliasing filter); docs/active_truncation_study.md.
+FORCE_FILTER = 0.016
 
 
 def truncation_point(alpha: float, elements: int = 400) -> tuple[float, np.ndarray]:
@@ -88,8 +91,10 @@ def segment_parameters(alpha: float, elements: int = ELEMENTS) -> tuple[dict, di
     return lower, upper
 
 
-def truncated_system(alpha: float, fmu: str, elements: int = ELEMENTS) -> System:
-    """Sigma_1 + Sigma_2 coupled at the truncation point: identity artefact chains, the interface's power bond."""
+def truncated_system(alpha: float, fmu: str, elements: int = ELEMENTS, force_filter: float = 0.0) -> System:
+    """Sigma_1 + Sigma_2 coupled at the truncation point: identity artefact chains, the interface's power bond.
+    ``force_filter`` > 0: the sensor chain also low-passes the measured force (first-order dynamics with that
+    time constant [s], after the noise, before the delay), as a force transducer and its filter would."""
     lower, upper = segment_parameters(alpha, elements)
     system = System(f"active_truncation_alpha_{alpha}", [Component("Sigma1", fmu, lower), Component("Sigma2", fmu, upper)],
                     abs_tol=EPS_F, rel_tol=0.0)
@@ -99,7 +104,8 @@ def truncated_system(alpha: float, fmu: str, elements: int = ELEMENTS) -> System
         system.connect(f"Sigma1.{v}_top", f"Sigma2.{v}_bottom", abs_tol=EPS_V)
     forces = [f"Sigma2.{f}_bottom->Sigma1.{f}_top" for f in FORCE]
     velocities = [f"Sigma1.{v}_top->Sigma2.{v}_bottom" for v in VELOCITY]
-    system.add_chain("sensor", forces, SENSOR)
+    sensor = SENSOR[:3] + [ArtefactSpec("first_order", {"time_constant": force_filter})] * (force_filter > 0) + SENSOR[3:]
+    system.add_chain("sensor", forces, sensor)
     system.add_chain("actuator", velocities, SHARED)
     system.add_bond("truncation_point", forces, velocities)
     return system
@@ -111,29 +117,33 @@ def full_line_system(fmu: str, elements: int = ELEMENTS) -> System:
 
 
 def write_models(folder: Path) -> list[Path]:
-    """Write ``alpha_<a>.ssd`` for every alpha and ``full_line.ssd`` into ``folder``."""
+    """Write ``alpha_<a>.ssd`` and ``alpha_<a>_force_filter.ssd`` (:data:`FORCE_FILTER`) for every alpha and
+    ``full_line.ssd`` into ``folder``."""
     folder.mkdir(parents=True, exist_ok=True)
     fmu = Path("..", "..", "fmus", "build", "CableSegment.fmu").as_posix()
     written = []
     for alpha in ALPHAS:
-        path = folder / f"alpha_{alpha}.ssd"
-        truncated_system(alpha, fmu).write(path)
-        written.append(path)
+        for suffix, force_filter in (("", 0.0), ("_force_filter", FORCE_FILTER)):
+            path = folder / f"alpha_{alpha}{suffix}.ssd"
+            truncated_system(alpha, fmu, force_filter=force_filter).write(path)
+            written.append(path)
     path = folder / "full_line.ssd"
     full_line_system(fmu).write(path)
     return written + [path]
 
 
-def study_path(alpha: float) -> Path:
-    """The shipped study file of truncation ratio ``alpha`` (Table 5.1 artefacts, docs/active_truncation.md)."""
-    return Path(__file__).resolve().parents[2] / "models" / "active_truncation" / f"study_alpha_{alpha}.toml"
+def study_path(alpha: float, variant: str = "") -> Path:
+    """The shipped study file of truncation ratio ``alpha`` (Table 5.1 artefacts, docs/active_truncation.md);
+    ``variant="force_filter"``: the one with the force low-pass :data:`FORCE_FILTER`."""
+    suffix = f"_{variant}" if variant else ""
+    return Path(__file__).resolve().parents[2] / "models" / "active_truncation" / f"study_alpha_{alpha}{suffix}.toml"
 
 
-def load_truncation_study(alpha: float, stop_time: float | None = None) -> Study:
-    """The shipped study of truncation ratio ``alpha`` (FMUs built first), optionally with another duration
-    T [s] (``stop_time``; None keeps the study's)."""
+def load_truncation_study(alpha: float, stop_time: float | None = None, variant: str = "") -> Study:
+    """The shipped study of truncation ratio ``alpha`` (FMUs built first; ``variant`` as in :func:`study_path`),
+    optionally with another duration T [s] (``stop_time``; None keeps the study's)."""
     build_all()
-    study = load_study(study_path(alpha))
+    study = load_study(study_path(alpha, variant))
     return study if stop_time is None else study.with_settings(t_end=stop_time)
 
 
