@@ -1,7 +1,7 @@
 """The 12-D active-truncation fidelity studies (thesis Ch. 5, Table 5.1) beside the thesis's numbers.
 
     python benchmarks/bench_active_truncation_study.py [--alpha 0.8 0.5 0.2] [--out DIR] [--workers 2]
-                                                       [--budget N] [--report-only]
+                                                       [--budget N] [--variant force_filter] [--report-only]
 
 For each alpha it runs ``fmicpem fidelity models/active_truncation/study_alpha_<alpha>.toml --out DIR/alpha_<alpha>``
 (``--resume`` when the folder holds runs, so an interrupted benchmark continues), then prints, from the
@@ -9,6 +9,8 @@ summary.json files: E[phi_i] and std[phi_i] beside Table 5.2, the leading total 
 with its interval beside the thesis's 3.6e-4, 8.7e-5, 4.8e-5, the number of co-simulations (thesis: 256 +
 about 60 x 16 at alpha = 0.8), the wall time and the peak resident memory of the study process, and the
 acceptance checks of issue 5, each PASS or FAIL. ``--report-only`` reads existing folders without running.
+``--variant force_filter`` runs ``study_alpha_<alpha>_force_filter.toml`` instead (Table 5.1 plus a low-pass on
+the measured force, docs/active_truncation_study.md).
 """
 
 from __future__ import annotations
@@ -22,6 +24,8 @@ import sys
 import time
 from pathlib import Path
 
+from fmicpem.examples.active_truncation import study_path
+
 ROOT = Path(__file__).resolve().parents[1]
 THESIS_MEAN = {"phi_1": {0.8: 1.32, 0.5: 1.43, 0.2: 1.68}, "phi_2": {0.8: 1.77, 0.5: 1.74, 0.2: 1.72},
                "phi_3": {0.8: 1.01, 0.5: 0.86, 0.2: 0.50}}
@@ -33,9 +37,10 @@ THESIS_NAMES = {"gain_fx": 1, "gain_fz": 2, "bias_fx": 3, "bias_fz": 4, "noise_f
                 "loss_rate_v": 12}
 
 
-def run_study(alpha: float, out: Path, workers: int, budget: int | None) -> dict:
-    """Run (or resume) one study in a child process; wall time [s] and peak RSS [MiB] from /usr/bin/time."""
-    study = ROOT / "models" / "active_truncation" / f"study_alpha_{alpha}.toml"
+def run_study(alpha: float, out: Path, workers: int, budget: int | None, variant: str = "") -> dict:
+    """Run (or resume) one study (``variant`` as in :func:`study_path`) in a child process; wall time [s] and
+    peak RSS [MiB] from /usr/bin/time."""
+    study = study_path(alpha, variant)
     cmd = ["fmicpem", "fidelity", str(study), "--out", str(out), "--workers", str(workers)]
     if budget is not None:
         cmd += ["--budget", str(budget)]
@@ -118,13 +123,15 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, default=ROOT / "out" / "active_truncation_study")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--budget", type=int, default=None, help="most AK-MCS runs (default: the study file's)")
+    parser.add_argument("--variant", default="", choices=("", "force_filter"),
+                        help="study variant (default: Table 5.1 as written)")
     parser.add_argument("--report-only", action="store_true", help="read existing folders, run nothing")
     args = parser.parse_args(argv)
     summaries, costs = {}, {}
     for alpha in args.alpha:
         folder = args.out / f"alpha_{alpha}"
         if not args.report_only:
-            costs[alpha] = run_study(alpha, folder, args.workers, args.budget)
+            costs[alpha] = run_study(alpha, folder, args.workers, args.budget, args.variant)
         summaries[alpha] = json.loads((folder / "summary.json").read_text())
     print("\n".join(table(summaries)))
     print()
