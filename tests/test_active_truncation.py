@@ -73,6 +73,22 @@ def test_broyden_newton_needs_fewer_passes_and_finds_the_same_fixed_point():
         assert gamma_squared(newton[name] - newton[name][0], aitken[name] - aitken[name][0], newton.time) < 1e-8
 
 
+def test_cubic_extrapolation_needs_fewer_passes_on_the_smooth_emulated_run():
+    """The emulated cut cable with Broyden-Newton over 6 s (0.25 Hz top force): a cubic first iterate
+    (extrapolate = 3) needs fewer passes per step than the linear one (measured on the Sec. 4.1.3 excitation
+    over 200 s: 2.0 against 2.9) and lands on the same fixed point (signals within the tolerances' effect)."""
+    system = read_ssd(ROOT / "models" / "active_truncation" / "alpha_0.8.ssd")
+    runs = {}
+    for order in (1, 3):
+        settings = MasterSettings(dt=0.01, t_end=6.0, record=RECORD, order=["Sigma2", "Sigma1"], max_iterations=40,
+                                  relaxation=0.5, broyden=True, extrapolate=order)
+        runs[order] = CoSimulation(system, settings, excitation={"Sigma2.fx_top": force}).run()
+        assert runs[order].status == "ok" and not runs[order].non_converged
+    assert runs[3]["iterations"][10:].mean() < runs[1]["iterations"][10:].mean() - 0.3
+    for name in RECORD:
+        assert gamma_squared(runs[3][name] - runs[3][name][0], runs[1][name] - runs[1][name][0], runs[1].time) < 1e-8
+
+
 def test_truncated_emulated_system_reproduces_the_full_line():
     """Without artefacts, the two coupled segments (80 elements each) give the top velocity and the anchor
     force of one 160-element full line (same element length) to gamma^2 < 3e-4 (under 2 % RMS) over 6 s:

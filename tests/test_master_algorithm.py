@@ -242,3 +242,24 @@ def test_progress_is_reported_in_percent_steps():
     fractions = []
     CoSimulation(oscillators(), settings(t_end=0.2), STEP).run(fractions.append)
     assert len(fractions) == 100 and fractions[-1] == 1.0 and fractions == sorted(fractions)
+
+
+@pytest.mark.parametrize("order", [1, 2, 3])
+def test_extrapolation_of_order_p_is_exact_on_polynomials_of_degree_p(order):
+    """The first iterate's extrapolation through p + 1 equally spaced past values is the polynomial's value
+    one step ahead: exact for degree p (here with the same coefficients in every connection), not for p + 1."""
+    from fmicpem.master.algorithm import _extrapolate
+
+    def poly(t, degree):
+        return 0.5 + sum((k + 1) * t ** k for k in range(1, degree + 1))
+
+    t = np.arange(order + 1, dtype=float)[::-1]  # t_n = p, ..., t_n-p = 0; the value wanted is at p + 1
+    exact = [_extrapolate([[poly(x, order), 2 * poly(x, order)] for x in t])]
+    assert exact[0] == pytest.approx([poly(order + 1.0, order), 2 * poly(order + 1.0, order)], rel=1e-12)
+    higher = _extrapolate([[poly(x, order + 1)] for x in t])[0]
+    assert abs(higher - poly(order + 1.0, order + 1)) > 1.0
+
+
+def test_extrapolate_out_of_range_is_refused():
+    with pytest.raises(ValueError, match="extrapolate must be 0-3"):
+        MasterSettings(dt=0.1, t_end=1.0, extrapolate=4).n_steps()

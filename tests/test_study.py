@@ -228,6 +228,8 @@ def write_study(tmp_path: Path, edit) -> Path:
     (lambda s: s.replace("seed = 0", "seed = 0\nblowup_factor = -1", 1), "settings.blowup_factor", ">= 0, got -1.0"),
     (lambda s: s.replace("tolerance = 0.05", "tolerance = 0.05\nstop_steps = 0", 1), "analysis.stop_steps",
      "must be >= 1, got 0"),
+    (lambda s: s.replace("seed = 0", "seed = 0\nextrapolate = 4", 1), "settings.extrapolate", "order 0-3, got 4"),
+    (lambda s: s.replace("seed = 0", 'seed = 0\nextrapolate = "yes"', 1), "settings.extrapolate", "must be"),
 ])
 def test_study_file_errors_name_the_file_and_the_field(tmp_path, edit, field, message):
     """Missing fields, typos and theta targets that map to nothing raise one line 'file: field: message'."""

@@ -61,8 +61,11 @@ class MasterSettings:
     iterations converge where two substructures of similar impedance meet (e.g. a cable cut in two).
     broyden: Newton iterations on the iteration variables with a Broyden Jacobian carried across steps
     (fmicpem.master.acceleration.Broyden; about 3 passes per step on the cut cable, against 3.7 with Aitken).
-    extrapolate: start each step's iterations from the linear extrapolation 2 u(t_n) - u(t_n-1) instead of
-    u(t_n) (Algorithm 1 line 6); fewer passes, the same fixed point within the tolerances.
+    extrapolate: start each step's iterations from the polynomial extrapolation of order p = extrapolate
+    through u(t_n), ..., u(t_n-p) instead of u(t_n) (Algorithm 1 line 6): 0 (or False) none, 1 (or True)
+    linear 2 u(t_n) - u(t_n-1), 2 quadratic, 3 cubic; fewer passes on smooth signals (the emulated cut cable:
+    2.9, 2.3, 2.0 passes per step for p = 1, 2, 3), more on noisy ones; the same fixed point within the
+    tolerances. The first steps use the highest order their history allows.
     """
 
     dt: float
@@ -77,7 +80,7 @@ class MasterSettings:
     hold_inputs: bool = False
     relaxation: float = 1.0
     aitken: bool = False
-    extrapolate: bool = False
+    extrapolate: int = 0
     broyden: bool = False
 
     def n_steps(self) -> int:
@@ -96,6 +99,8 @@ class MasterSettings:
         bad = [name for name, bound in self.blowup_bounds.items() if not bound > 0]
         if bad:
             raise ValueError(f"settings: blowup_bounds must be > 0, got {bad[0]} = {self.blowup_bounds[bad[0]]}")
+        if self.extrapolate not in (0, 1, 2, 3):
+            raise ValueError(f"settings: extrapolate must be 0-3 (or true / false), got {self.extrapolate!r}")
         if not 0 < self.relaxation <= 1:
             raise ValueError(f"settings: relaxation must be in (0, 1], got {self.relaxation}")
         return n
@@ -236,7 +241,7 @@ class _Loop:
         else:
             self.relax = None
         self.u_now, self.u_next, self.previous = [0.0] * n_conn, [0.0] * n_conn, [0.0] * n_conn
-        self.u_before = [0.0] * n_conn  # u(t_n-1), for the extrapolated first iterate
+        self.history: list[list[float]] = []  # u(t_n-1), u(t_n-2), ...: the extrapolation's past values
         # bounds of the received values u (by connection) and of the recorded columns, in their units
         self.bounds = [s.bound(f"{c.end[0]}.{c.end[1]}") for c in system.connections]
         self.recorded_bounds = [s.bound(column) for column in recorder.live_columns]
@@ -351,12 +356,11 @@ class _Loop:
             for sl in self.order:
                 sl.save()
         chain_states = [chain.get_state() for chain in self.chains]
-        if s.extrapolate and stepping and n > 0:
-            u_next[:] = [2.0 * a - b for a, b in zip(u_now, self.u_before)]
-        else:
-            u_next[:] = u_now
+        order = min(int(s.extrapolate), len(self.history)) if stepping else 0
+        u_next[:] = _extrapolate([u_now, *self.history[:order]]) if order else u_now
         previous[:] = u_next
-        self.u_before[:] = u_now
+        if s.extrapolate and stepping:
+            self.history = [list(u_now), *self.history[:int(s.extrapolate) - 1]]
         jacobi = s.method == "jacobi"
         worst, converged = 0.0, False
         if self.relax is not None:
@@ -411,3 +415,11 @@ class _Loop:
             sl.close()
         for instance in self._instances:
             instance.close()
+
+
+def _extrapolate(values: list[list[float]]) -> list[float]:
+    """The polynomial through ``values`` = [u(t_n), u(t_n-1), ..., u(t_n-p)] (equal steps) evaluated at
+    t_n+1: sum_j (-1)^j C(p+1, j+1) u(t_n-j), e.g. 2 u_n - u_n-1 for p = 1."""
+    p = len(values) - 1
+    weights = [(-1) ** j * math.comb(p + 1, j + 1) for j in range(p + 1)]
+    return [sum(w * v for w, v in zip(weights, column)) for column in zip(*values)]

@@ -15,7 +15,7 @@ Example (thesis Sec. 3.3, see ``models/oscillator/study.toml``)::
     seed = 0                              # optional seed of random artefacts
     relaxation = 1.0                      # optional under-relaxation of the iterates (see MasterSettings)
     aitken = false                        # optional Aitken-adapted relaxation
-    extrapolate = false                   # optional linear extrapolation of the first iterate
+    extrapolate = false                   # optional extrapolation of the first iterate: true (linear) or its order 0-3
     broyden = false                       # optional Broyden-Newton iterations (see MasterSettings)
     blowup_factor = 100.0                 # optional: artefact runs beyond 100 x the emulated run's signals are
                                           #   unstable (fmicpem.study.bounds); 0: only the absolute blowup
@@ -208,13 +208,16 @@ def _blowup_factor(table: Table) -> float:
 def _settings(table: Table, system: System, qois: dict[str, QoI], recorded: set[str]) -> MasterSettings:
     for key in ("abs_tol", "rel_tol"):
         setattr(system, key, table.get(key, float, getattr(system, key)))
+    extrapolate = table.get("extrapolate", (bool, int), False)
+    if extrapolate not in (0, 1, 2, 3):
+        table.fail("extrapolate", f"must be true, false or an order 0-3, got {extrapolate!r}")
     settings = MasterSettings(
         dt=table.get("dt", float), t_end=table.get("stop_time", float),
         max_iterations=table.get("max_iterations", int, 100), method=table.get("method", str, "gauss-seidel"),
         order=table.get("order", list, None), seed=table.get("seed", int, 0),
         record=[q.signal for q in qois.values() if q.signal not in recorded],
         relaxation=table.get("relaxation", float, 1.0), aitken=table.get("aitken", bool, False),
-        extrapolate=table.get("extrapolate", bool, False), broyden=table.get("broyden", bool, False))
+        extrapolate=int(extrapolate), broyden=table.get("broyden", bool, False))
     names = [c.name for c in system.components]
     if settings.order is not None and sorted(map(str, settings.order)) != sorted(names):
         table.fail("order", f"must list every component once: {', '.join(names)}")
