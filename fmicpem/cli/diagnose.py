@@ -59,6 +59,8 @@ def run(args: argparse.Namespace) -> int:
         values = ", ".join(f"{k} = {v['value']:.4g} [{_fmt(v['low'])}, {_fmt(v['high'])}]"
                            for k, v in c["parameters"].items())
         print(f"  {c['effect']} at {c['location']}: {values} (delta BIC {c['delta_bic']:.1f})")
+    for p in summary.get("pruned", []):
+        print(f"  pruned: {p['label']}: {p['reason']}")
     for a in summary["ambiguous"]:
         print(f"  ambiguous: {' / '.join(a['candidates'])}: {a['reason']}")
     if args.out is not None:

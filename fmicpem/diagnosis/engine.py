@@ -16,7 +16,11 @@ Decision rules (all stated in the report):
   reported as ambiguous, and as not separable by this excitation when their effects on the signals are
   nearly collinear (correlation above ``COLLINEAR``) or their held-out errors agree within 2 %;
 - effects are added one at a time (each on top of those already selected) until no candidate is
-  significant or ``MAX_EFFECTS`` are selected; nothing significant gives the verdict "no significant gap".
+  significant or ``MAX_EFFECTS`` are selected; nothing significant gives the verdict "no significant gap";
+- then backward elimination (:mod:`.stepwise`): each selected effect is re-fitted on top of the others
+  re-calibrated without it, and dropped when the close-call rule above prefers the set without it (e.g. a
+  constant bias found before a drift, whose realisation follows any offset); the survivors are reported
+  ranked by their own contribution, the pruned effects with the reason.
 """
 
 from __future__ import annotations
@@ -38,12 +42,11 @@ from fmicpem.diagnosis.parallel import Workers
 from fmicpem.diagnosis.records import Record, read_record
 from fmicpem.diagnosis.replay import Prediction, Replayer, error_scales, residuals
 from fmicpem.diagnosis.setup import DiagnosisSetup, read_setup
+from fmicpem.diagnosis.stepwise import BIC_MARGIN, HELD_OUT_TIE, Backward, choose, close_to_best
 from fmicpem.study import Study, load_study
 
-BIC_MARGIN = 10.0
 COLLINEAR = 0.98
 HELD_OUT_GAIN = 0.05
-HELD_OUT_TIE = 0.02  # held-out errors within 2 % do not decide: the lower BIC (fewer parameters) does
 MAX_EFFECTS = 3
 SHORTLIST = (8, 4)  # candidates calibrated after screening, in the first and in later selection rounds
 
@@ -155,10 +158,8 @@ class Diagnosis:
                     significant = [r for r in drifts if is_significant(r)]
                 if not significant:
                     break
-                close = [r for r in significant if r["delta_bic"] < significant[0]["delta_bic"] + BIC_MARGIN]
-                best_held = min(r["held_out"] for r in close)
-                chosen = min((r for r in close if r["held_out"] <= best_held * (1 + HELD_OUT_TIE)),
-                             key=lambda r: r["delta_bic"])
+                close = close_to_best(significant)
+                chosen = choose(close)
                 ambiguous += _ambiguities(chosen, close, objective, fixed)
                 selected.append(chosen["fit"])
                 fixed = fixed + chosen["fit"].effects
@@ -169,11 +170,18 @@ class Diagnosis:
                     lib.nuisance = dataclasses.replace(lib.nuisance, identity=x, starts=(x,))
                 rss_now, held_now = chosen["fit"].rss, sum(h.rss(h.fixed) for h in held)
                 self.progress(f"selected {chosen['fit'].candidate.label} (delta BIC {chosen['delta_bic']:.1f})")
+        forward = [f.candidate.label for f in selected]
+        chosen_rows, pruned = [], []
+        if selected:
+            self.progress(f"backward elimination of {' + '.join(forward)}")
+            selected, chosen_rows, pruned = Backward(objective, held, self._row, lengths).run(selected)
+            fixed = sum((f.effects for f in selected), Effects())
         self.progress("replaying the model with the selected effects")
         realised = {record.key: fixed} | ({h.record.key: h.fixed for h in held} if self.validation else {})
         after = {r.key: rep.closed_loop(r, realised[r.key]) for r in [record, *self.validation]} if selected else {}
         predictions = {(k, "before"): v for k, v in before.items()} | {(k, "after"): v for k, v in after.items()}
-        summary = self._summary(lib, rounds, selected, ambiguous, predictions, channel_gaps, held_mask)
+        summary = self._summary(lib, rounds, chosen_rows, ambiguous, predictions, channel_gaps, held_mask)
+        summary["forward"], summary["pruned"] = forward, pruned
         summary["timings"] = {"total_s": time.perf_counter() - started, "evaluations": objective.evaluations}
         return DiagnosisResult(summary, selected, first_fits, predictions, [record, *self.validation], self.setup,
                                rep, held_mask)
@@ -189,8 +197,9 @@ class Diagnosis:
                 "gap_removed": 1 - f.rss / rss_now if rss_now > 0 else 0.0, "n_eff": n_eff}
 
     # ----- summary -----
-    def _summary(self, lib: Library, rounds: list[list[dict]], selected: list[Fit], ambiguous: list[dict],
+    def _summary(self, lib: Library, rounds: list[list[dict]], chosen_rows: list[dict], ambiguous: list[dict],
                  predictions: dict, channel_gaps, held_mask: np.ndarray | None) -> dict:
+        """The JSON-able summary; ``chosen_rows``: the selected effects' contribution rows, best first."""
         rep, record = self.replayer, self.record
         records = [record, *self.validation]
 
@@ -205,8 +214,8 @@ class Diagnosis:
 
         gap_before = gaps(record, "before")
         candidates = [_candidate_row(row, rank) for rank, row in enumerate(rounds[0], start=1)] if rounds else []
-        chosen = [_candidate_row(next(r for rr in rounds for r in rr if r["fit"] is f), i + 1)
-                  for i, f in enumerate(selected)]
+        chosen = [_candidate_row(row, i + 1) for i, row in enumerate(chosen_rows)]
+        selected = [row["fit"] for row in chosen_rows]
         out = {
             "study": str(self.study.path), "measured": str(record.path),
             "validate": [v.key for v in self.validation],

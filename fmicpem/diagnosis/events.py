@@ -187,14 +187,16 @@ def _kalman(e: np.ndarray, keep: np.ndarray, a: float, q: float, r: float, smoot
     return loglik, out
 
 
-def drift_fits(objective, fixed, locations: list[str], margin: float = 10.0) -> list:  # noqa: ANN001
+def drift_fits(objective, fixed, locations: list[str], margin: float = 10.0,  # noqa: ANN001
+               start: tuple[float, float] | None = None) -> list:
     """A :class:`~.calibrate.Fit` per replayed scalar chain whose residual a drift (first-order Markov bias,
     rate and std) explains better than white noise by the BIC (likelihoods by a Kalman filter, the noise
     variance fixed at the channel's noise level) and whose std exceeds ``WANDER_FACTOR`` times the RMS of
     the replay's own wander there (:meth:`~.replay.Replayer.wander`: the slow error an open-loop replay from
     noisy logs makes by itself, which would otherwise pass for a drift); its realisation is the smoothed
     drift, replayed as a ``profile`` artefact, and found again on validation records with the fitted rate
-    and std."""
+    and std. ``start``: (rate [1/s], std [signal unit]) to start the fit from (default: a correlation time of
+    a fifth of the record and the residual's std)."""
     from scipy import optimize
 
     from fmicpem.diagnosis.calibrate import Fit
@@ -231,7 +233,8 @@ def drift_fits(objective, fixed, locations: list[str], margin: float = 10.0) -> 
             return -_kalman(e, keep, a, std2 * (1 - a * a), r)[0]
 
         duration = len(e) * dt
-        z0 = np.array([np.log(1 / duration * 5), np.log(max(np.std(e[keep]), np.sqrt(r)))])
+        z0 = np.array([np.log(1 / duration * 5), np.log(max(np.std(e[keep]), np.sqrt(r)))] if start is None
+                      else [np.log(start[0]), np.log(start[1] / scale)])
         best = optimize.minimize(cost, z0, method="Nelder-Mead", options={"xatol": 1e-3, "fatol": 1e-2})
         n = int(keep.sum())
         d_bic = float(2 * (best.fun + null) + 2 * np.log(n))

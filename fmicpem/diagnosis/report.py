@@ -139,9 +139,21 @@ def _candidates(d: Mapping) -> str:
     ambiguous = "".join(f"<li>{html.escape(' vs '.join(map(str, a.get('candidates', []))))}: "
                         f"{html.escape(str(a.get('reason', '')))}</li>" for a in d.get("ambiguous") or [])
     ranked = sorted(d.get("candidates") or [], key=lambda c: (c.get("rank") is None, c.get("rank") or 0))
-    return (_section("Selected effects", chosen)
+    return (_section("Selected effects", chosen + _pruned(d))
             + _section("Ambiguities", f"<ul>{ambiguous}</ul>" if ambiguous else "")
             + _section("Candidates", _table(_CANDIDATE_HEADERS, _candidate_rows(ranked)) if ranked else ""))
+
+
+def _pruned(d: Mapping) -> str:
+    """The forward selection and the effects backward elimination removed from it, one line each."""
+    pruned = d.get("pruned") or []
+    if not pruned:
+        return ""
+    items = "".join(f"<li>{html.escape(str(p.get('label', '?')))}: {html.escape(str(p.get('reason', '')))}</li>"
+                    for p in pruned)
+    forward = html.escape(" + ".join(map(str, d.get("forward") or [])))
+    return (f"<p>Forward selection: {forward}; ranked by their own contribution (ΔBIC when dropped) after "
+            f"backward elimination, which removed:</p><ul>{items}</ul>")
 
 
 def _localisation(loc: Mapping | None) -> str:

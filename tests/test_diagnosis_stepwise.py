@@ -1,0 +1,87 @@
+"""Backward elimination after the forward search (:mod:`fmicpem.diagnosis.stepwise`): the close-call rule on
+stub rows, then on the synthetic suite's short records a constant bias selected before a drift is pruned
+(the drift's smoothed realisation follows the offset) and the two effects of ``delay_and_sensor_gain`` are
+both kept."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from fmicpem.diagnosis.calibrate import Fit, Objective, calibrate
+from fmicpem.diagnosis.candidates import library
+from fmicpem.diagnosis.effects import Effects
+from fmicpem.diagnosis.engine import Diagnosis, _HeldOut, _lengths
+from fmicpem.diagnosis.events import drift_fits
+from fmicpem.diagnosis.records import read_record
+from fmicpem.diagnosis.replay import Replayer, error_scales
+from fmicpem.diagnosis.setup import read_setup
+from fmicpem.diagnosis.stepwise import Backward, Trial
+from fmicpem.diagnosis.synthetic import _study, case
+from fmicpem.fmu import build_all
+
+
+def _trial(delta_bic: float, held_out: float) -> Trial:
+    return Trial(0, [], {"fit": object(), "delta_bic": delta_bic, "held_out": held_out})
+
+
+def test_close_call_rule_drops_what_does_not_pay_for_itself():
+    """Far better BIC: kept; within the margin, the held-out error decides (within 2 % the lower BIC)."""
+    assert not Backward.droppable(_trial(-50.0, 1.0))
+    assert Backward.droppable(_trial(+8.0, 1.0))  # costs its parameters, held-out no better
+    assert not Backward.droppable(_trial(-5.0, 0.99))  # close, held-out tie: the lower BIC (with it) decides
+    assert not Backward.droppable(_trial(+5.0, 0.90))  # close, but the held-out error clearly drops with it
+    assert Backward.droppable(_trial(-5.0, 1.10))  # close, and the held-out error rises with it
+
+
+@pytest.fixture(scope="module")
+def setting(tmp_path_factory):
+    """Records of a suite case on 12 s, the engine's objective and held-out record, and a Backward."""
+    build_all()
+
+    def make(name: str):
+        c = dataclasses.replace(case(name), duration=12.0, noise=0.01)
+        cal, val = c.records(tmp_path_factory.mktemp(name))
+        study = _study(str(c.study))
+        setup = read_setup(study)
+        rep = Replayer(study, setup)
+        read = lambda p: read_record(p, setup.channels, study.settings.dt, setup.time_column, rep.inputs)  # noqa: E731
+        record, validation = read(cal), read(val)
+        sc = error_scales(rep, record)
+        objective = Objective(rep, record, sc)
+        held = [_HeldOut(rep, validation, sc, None)]
+        lengths = _lengths(record, rep.compared, None)
+        return objective, Backward(objective, held, Diagnosis._row, lengths)
+
+    return make
+
+
+def _fit(kind: str, location: str, objective: Objective, fixed: Effects = Effects()) -> Fit:
+    """The library's candidate of ``kind`` at ``location`` calibrated on top of ``fixed``."""
+    (c,) = [c for c in library(objective.replayer, objective.record).candidates
+            if (c.kind, c.location) == (kind, location)]
+    return calibrate(c, objective, fixed)
+
+
+def test_a_bias_selected_before_a_drift_is_pruned(setting):
+    """sensor_drift (rate 0.2 1/s, std 0.1 N): the forward search's bias + drift is cut back to the drift,
+    whose re-fitted std is within a factor 2 of the truth; the pruned bias is recorded with its reason."""
+    objective, backward = setting("sensor_drift")
+    bias = _fit("bias", "chain:sensor", objective)
+    (drift,) = drift_fits(objective, bias.effects, ["chain:sensor"])
+    kept, rows, pruned = backward.run([bias, drift])
+    assert [f.candidate.label for f in kept] == ["drift at chain:sensor"], pruned
+    assert [p["label"] for p in pruned] == ["bias at chain:sensor"] and "BIC" in pruned[0]["reason"]
+    assert rows[0]["fit"] is kept[0] and 0.05 < kept[0].x[1] < 0.2
+
+
+def test_two_genuine_effects_are_both_kept(setting):
+    """delay_and_sensor_gain (15 ms, +5 %): neither effect is dropped, both ranked by their contribution."""
+    objective, backward = setting("delay_and_sensor_gain")
+    delay = _fit("delay", "chain:actuator", objective)
+    gain = _fit("gain", "chain:sensor", objective, delay.effects)
+    kept, rows, pruned = backward.run([delay, gain])
+    assert pruned == [] and kept == [delay, gain]
+    assert {r["fit"].candidate.label for r in rows} == {"delay at chain:actuator", "gain at chain:sensor"}
+    assert rows[0]["delta_bic"] <= rows[1]["delta_bic"] < -10
