@@ -16,6 +16,7 @@ from fmicpem.diagnosis.engine import Diagnosis, _HeldOut, _lengths
 from fmicpem.diagnosis.events import drift_fits
 from fmicpem.diagnosis.records import read_record
 from fmicpem.diagnosis.replay import Replayer, error_scales
+from fmicpem.diagnosis.report import write_report
 from fmicpem.diagnosis.setup import read_setup
 from fmicpem.diagnosis.stepwise import Backward, Trial
 from fmicpem.diagnosis.synthetic import _study, case
@@ -85,3 +86,13 @@ def test_two_genuine_effects_are_both_kept(setting):
     assert pruned == [] and kept == [delay, gain]
     assert {r["fit"].candidate.label for r in rows} == {"delay at chain:actuator", "gain at chain:sensor"}
     assert rows[0]["delta_bic"] <= rows[1]["delta_bic"] < -10
+
+
+def test_the_report_shows_the_forward_selection_and_why_an_effect_was_pruned(tmp_path):
+    summary = {"verdict": "v", "significant": True, "forward": ["bias at chain:sensor", "drift at chain:sensor"],
+               "pruned": [{"label": "bias at chain:sensor", "reason": "the set without it is preferred"}],
+               "selected": [{"effect": "drift", "location": "chain:sensor", "rank": 1}]}
+    page = write_report(summary, {}, tmp_path / "r.html").read_text()
+    assert "Forward selection: bias at chain:sensor + drift at chain:sensor" in page
+    assert "<li>bias at chain:sensor: the set without it is preferred</li>" in page
+    assert "Forward selection" not in write_report(dict(summary, pruned=[]), {}, tmp_path / "s.html").read_text()

@@ -152,8 +152,9 @@ def _pruned(d: Mapping) -> str:
     items = "".join(f"<li>{html.escape(str(p.get('label', '?')))}: {html.escape(str(p.get('reason', '')))}</li>"
                     for p in pruned)
     forward = html.escape(" + ".join(map(str, d.get("forward") or [])))
-    return (f"<p>Forward selection: {forward}; ranked by their own contribution (ΔBIC when dropped) after "
-            f"backward elimination, which removed:</p><ul>{items}</ul>")
+    return (f"<p>Forward selection: {forward}. Backward elimination removed the effects below; the ones "
+            f"above are ranked by their own contribution (ΔBIC of the set with the effect against the set "
+            f"without it):</p><ul>{items}</ul>")
 
 
 def _localisation(loc: Mapping | None) -> str:
