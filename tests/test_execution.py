@@ -238,7 +238,7 @@ def test_progress_line():
     """The progress line counts done, failed and resumed runs and estimates the time left from this session."""
     p = Progress(total=100, done=30, failed=2, resumed=10, elapsed=40.0)
     assert p.eta == pytest.approx(140.0)
-    assert format_progress(p) == "30/100 runs done (2 failed, 10 resumed), 0:00:40 elapsed, about 0:02:20 left"
+    assert format_progress(p) == "30/100 runs done (2 failed, 10 stored before), 0:00:40 elapsed, about 0:02:20 left"
     assert "time left unknown" in format_progress(Progress(5, 0, 0, 0, 1.0))
 
 

@@ -35,9 +35,11 @@ def _clock(seconds: float) -> str:
 
 
 def format_progress(p: Progress) -> str:
-    """One line, e.g. ``37/1000 runs done (2 failed, 10 resumed), 0:01:23 elapsed, about 0:10:05 left``."""
+    """One line, e.g. ``37/1000 runs done (2 failed, 10 stored before), 0:01:23 elapsed, about 0:10:05 left``
+    ("stored before": found in the store when the batch started, from an earlier session or, in an AK-MCS
+    batch, from the design and the earlier steps)."""
     left = "time left unknown" if p.eta is None else f"about {_clock(p.eta)} left"
-    resumed = f", {p.resumed} resumed" if p.resumed else ""
+    resumed = f", {p.resumed} stored before" if p.resumed else ""
     return f"{p.done}/{p.total} runs done ({p.failed} failed{resumed}), {_clock(p.elapsed)} elapsed, {left}"
 
 
