@@ -104,7 +104,9 @@ def truncated_system(alpha: float, fmu: str, elements: int = ELEMENTS, force_fil
         system.connect(f"Sigma1.{v}_top", f"Sigma2.{v}_bottom", abs_tol=EPS_V)
     forces = [f"Sigma2.{f}_bottom->Sigma1.{f}_top" for f in FORCE]
     velocities = [f"Sigma1.{v}_top->Sigma2.{v}_bottom" for v in VELOCITY]
-    sensor = SENSOR[:3] + [ArtefactSpec("first_order", {"time_constant": force_filter})] * (force_filter > 0) + SENSOR[3:]
+    sensor = list(SENSOR)
+    if force_filter > 0:  # after gain, bias and noise, before the shared delay and signal loss
+        sensor.insert(3, ArtefactSpec("first_order", {"time_constant": force_filter}))
     system.add_chain("sensor", forces, sensor)
     system.add_chain("actuator", velocities, SHARED)
     system.add_bond("truncation_point", forces, velocities)
