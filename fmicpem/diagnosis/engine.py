@@ -309,7 +309,7 @@ def _ambiguities(chosen: dict, close: list[dict], objective: Objective, fixed: E
         same_held = abs(other["held_out"] - chosen["held_out"]) <= 0.02 * max(chosen["held_out"], 1e-12)
         labels = [chosen["fit"].candidate.label, other["fit"].candidate.label]
         if corr > COLLINEAR or same_held:
-            reason = (f"the excitation cannot separate them: their effects on the signals correlate at {corr:.3f}"
+            reason = (f"the excitation cannot separate them: their effects on the signals correlate at {corr:.6g}"
                       f" and their held-out errors are {chosen['held_out']:.3g} vs {other['held_out']:.3g}; a "
                       "record with more bandwidth would")
         else:

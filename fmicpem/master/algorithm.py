@@ -417,9 +417,12 @@ class _Loop:
             instance.close()
 
 
+_EXTRAPOLATION_WEIGHTS = {p: [(-1) ** j * math.comb(p + 1, j + 1) for j in range(p + 1)] for p in range(4)}
+"""Per order p (0-3, the range ``settings.extrapolate`` accepts): the weights of :func:`_extrapolate`."""
+
+
 def _extrapolate(values: list[list[float]]) -> list[float]:
     """The polynomial through ``values`` = [u(t_n), u(t_n-1), ..., u(t_n-p)] (equal steps) evaluated at
     t_n+1: sum_j (-1)^j C(p+1, j+1) u(t_n-j), e.g. 2 u_n - u_n-1 for p = 1."""
-    p = len(values) - 1
-    weights = [(-1) ** j * math.comb(p + 1, j + 1) for j in range(p + 1)]
+    weights = _EXTRAPOLATION_WEIGHTS[len(values) - 1]
     return [sum(w * v for w, v in zip(weights, column)) for column in zip(*values)]
