@@ -156,3 +156,20 @@ def test_force_filter_variant_stabilises_a_delay_that_diverges_without_it():
         results[variant] = study.evaluate(theta)["phi_1"]
     assert {"unstable", "failed"} & set(results[""].flags), results[""]
     assert results["force_filter"].flags == () and results["force_filter"].value > 2.0, results["force_filter"]
+
+
+def test_a_diverging_alpha_0_2_sample_is_unstable_before_the_drag_iterations_give_up():
+    """Sample 57 of the alpha = 0.2 force-filter design (theta and noise seed as stored by `fmicpem fidelity`,
+    total delay 63 ms): the coupling diverges and, with blowup_factor 100, Sigma_1's drag iterations gave up
+    at t = 2.72 s (vz_top about 13 m/s), so the run counted as failed and left the analysis. The study files'
+    blowup_factor 20 (bound 20 x the emulated peak of the 200 s run + floor, about 12 m/s on vz_top) ends it
+    as "unstable" first, so it enters the analysis with its capped indicator (about 20 s: the emulated run)."""
+    theta = [1.0094866717476056, 0.971178685294577, 10582.543447348326, -10601.2514743575, 55225457.76130006,
+             59949663.62289818, 0.045376290832415726, 0.01733581623353903, 18.686953954964746,
+             0.040086490730500454, 0.018197387296738646, 44.24744177662652]
+    study = load_study(study_path(0.2, "force_filter")).with_settings(seed=4985477096032156801)
+    assert study.blowup_factor == 20.0
+    run = study.run(theta)
+    assert run.status == "unstable" and "exceeds its bound (blowup_bounds)" in run.message, run.message
+    assert run.time[-1] < 2.72, run.time[-1]
+    assert study.assess(run)["phi_1"].flags == ("unstable",)
