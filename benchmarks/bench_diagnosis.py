@@ -15,7 +15,8 @@ written: the same rows (per case, then ``case == "TOTAL"``) to ``--out``.
 
 Cost (2-core machine): one oscillator diagnosis takes a few minutes, one active-truncation diagnosis up to
 20 minutes (issue 6's budget), so the whole suite at two noise levels takes hours; ``--system`` and
-``--case`` run a part.
+``--case`` run a part. With ``--keep DIR`` every case's diagnosis and score are written as soon as they
+exist, and the same command run again resumes: finished cases are read back, not recomputed.
 """
 
 from __future__ import annotations

@@ -290,3 +290,40 @@ def test_suite_totals_against_the_targets():
     assert math.isclose(totals.loc[0.01, "effect_ok"], 0.5) and not totals.loc[0.01, "targets_met"]
     assert bool(totals.loc[0.0, "targets_met"]) and not totals.loc["all", "targets_met"]
     assert set(TARGETS) <= set(totals.columns)
+
+
+def test_a_kept_suite_resumes_without_rediagnosing(tmp_path, monkeypatch):
+    """run_suite with a folder keeps each case's diagnosis and scored row at once; a rerun reads the scored
+    case back (no diagnosis, no records), and a case with only its diagnosis kept is scored again without
+    being rediagnosed, to the same row. The diagnosis is a stand-in here (the real one takes minutes); the
+    records and the true effect's gap are computed (10 s records)."""
+    import fmicpem.diagnosis.engine as engine
+    from fmicpem.diagnosis.synthetic import run_suite
+
+    calls = []
+
+    def stand_in(study, measured, validate, workers=1):
+        calls.append(measured)
+        return _summary(_item("delay", "chain:actuator", duration=0.0155), validation=0.95)
+
+    monkeypatch.setattr(engine, "diagnose", stand_in)
+    short = [dataclasses.replace(DELAY, duration=SHORT)]
+    first = run_suite(short, [0.01], folder=tmp_path)
+    assert len(calls) == 1 and first.loc[0, "effect_ok"] and first.loc[0, "wall_time"] >= 0.0
+    stem = short[0].stem(0.01)
+    assert {p.name for p in tmp_path.iterdir()} == {f"{stem}_{part}" for part in (
+        "calibration.csv", "validation.csv", "diagnosis.json", "score.json")}
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a kept case was rediagnosed")
+
+    monkeypatch.setattr(engine, "diagnose", refuse)
+    said = []
+    again = run_suite(short, [0.01], folder=tmp_path, progress=said.append)
+    assert "scored before" in said[0]
+    pd.testing.assert_frame_equal(again, first)
+    (tmp_path / f"{stem}_score.json").unlink()
+    rescored = run_suite(short, [0.01], folder=tmp_path)
+    assert math.isnan(rescored.loc[0, "wall_time"])
+    columns = [c for c in first.columns if c != "wall_time"]
+    pd.testing.assert_frame_equal(rescored[columns], first[columns])

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 import math
 import time
 import zlib
@@ -242,13 +243,17 @@ class SyntheticCase:
         """Short name of the system (the study file's folder: "oscillator", "active_truncation")."""
         return Path(self.study).parent.name
 
+    def stem(self, noise: float | None = None) -> str:
+        """Start of the names of this case's files at ``noise`` (default its own): records, kept results."""
+        return f"{self.system}_{self.name}_noise{self.noise if noise is None else noise:g}"
+
     def records(self, folder: Path | str, noise: float | None = None) -> tuple[Path, Path]:
         """Write the calibration and validation records of this case into ``folder`` (named after the case
         and the noise level) and return their paths."""
         study = _study(str(self.study))
         noise = self.noise if noise is None else noise
         folder = Path(folder)
-        stem = f"{self.system}_{self.name}_noise{noise:g}"
+        stem = self.stem(noise)
         calibration = generate_record(study, self.effects, folder / f"{stem}_calibration.csv",
                                       excitation=self.calibration.excitation(study), noise=noise, seed=self.seed,
                                       duration=self.duration)
@@ -592,12 +597,13 @@ def run_suite(cases: Sequence[SyntheticCase] = CASES, noise_levels: Sequence[flo
     """Generate the records of every case at every noise level, diagnose them (calibration record plus the
     validation record) and score them: one row per (case, noise) as :func:`score_case` plus ``wall_time``
     [s] of the diagnosis and ``error`` (a diagnosis that raised is scored as nothing found), followed by the
-    :func:`suite_totals` rows (``case == "TOTAL"``). ``folder``: where the records go (default a temporary
-    folder, removed afterwards; given, each diagnosis summary is kept there as ``*_diagnosis.json``);
-    ``workers``: passed to the diagnosis."""
-    import tempfile
+    :func:`suite_totals` rows (``case == "TOTAL"``). ``workers``: passed to the diagnosis.
 
-    from fmicpem.diagnosis.engine import diagnose
+    ``folder``: where the records go (default a temporary folder, removed afterwards). Given, it also keeps
+    each case's diagnosis summary (``<stem>_diagnosis.json``) and scored row (``<stem>_score.json``) as soon
+    as they exist, and a rerun on the same folder resumes: a scored case is read back, a diagnosed one is
+    only scored (its records are reused; ``wall_time`` is then NaN), the rest run."""
+    import tempfile
 
     say = progress or (lambda message: None)
     rows = []
@@ -606,24 +612,44 @@ def run_suite(cases: Sequence[SyntheticCase] = CASES, noise_levels: Sequence[flo
         for noise in noise_levels:
             for c in cases:
                 c = dataclasses.replace(c, noise=float(noise))
-                say(f"{c.system}/{c.name} at noise {noise:g}: records")
-                calibration, validation = c.records(where)
-                started, error = time.perf_counter(), ""
-                try:
-                    summary = diagnose(_study(str(c.study)), calibration, [validation], workers=workers)
-                except Exception as exc:  # noqa: BLE001 - a failed diagnosis is a failed case, not a failed suite
-                    summary, error = {"significant": False, "verdict": "diagnosis failed"}, \
-                        f"{type(exc).__name__}: {exc}"
-                wall = time.perf_counter() - started
-                if folder is not None:  # keep the diagnosis next to its records
-                    import json
-
-                    calibration.with_name(calibration.name.replace("_calibration.csv", "_diagnosis.json")) \
-                        .write_text(json.dumps(summary, indent=1, default=str))
-                truth = true_gap(c, calibration, validation)
-                row = score_case(c, summary, truth)
-                row.update(wall_time=wall, error=error)
-                say(f"{c.system}/{c.name} at noise {noise:g}: found {row['found']} ({wall:.0f} s)")
-                rows.append(row)
+                rows.append(_suite_row(c, where, keep=folder is not None, workers=workers, say=say))
     table = pd.DataFrame(rows)
     return pd.concat([table, suite_totals(table)], ignore_index=True)
+
+
+def _suite_row(c: SyntheticCase, where: Path, *, keep: bool, workers: int, say: Callable[[str], None]) -> dict:
+    """The scored row of case ``c`` (at its noise level) for :func:`run_suite`, kept in ``where`` if ``keep``."""
+    from fmicpem.diagnosis.engine import diagnose
+
+    label, stem = f"{c.system}/{c.name} at noise {c.noise:g}", where / c.stem()
+    kept_score, kept_diagnosis = stem.with_name(stem.name + "_score.json"), \
+        stem.with_name(stem.name + "_diagnosis.json")
+    calibration, validation = (stem.with_name(f"{stem.name}_{part}.csv") for part in ("calibration", "validation"))
+    if keep and kept_score.exists():
+        say(f"{label}: scored before ({kept_score.name})")
+        return json.loads(kept_score.read_text())
+    if keep and kept_diagnosis.exists() and calibration.exists() and validation.exists():
+        say(f"{label}: diagnosed before ({kept_diagnosis.name}), scoring")
+        summary, wall, error = json.loads(kept_diagnosis.read_text()), float("nan"), ""
+    else:
+        say(f"{label}: records")
+        calibration, validation = c.records(where)
+        started, error = time.perf_counter(), ""
+        try:
+            summary = diagnose(_study(str(c.study)), calibration, [validation], workers=workers)
+        except Exception as exc:  # noqa: BLE001 - a failed diagnosis is a failed case, not a failed suite
+            summary, error = {"significant": False, "verdict": "diagnosis failed"}, f"{type(exc).__name__}: {exc}"
+        wall = time.perf_counter() - started
+        if keep:
+            kept_diagnosis.write_text(json.dumps(summary, indent=1, default=str))
+    row = score_case(c, summary, true_gap(c, calibration, validation))
+    row.update(wall_time=wall, error=error)
+    if keep:
+        kept_score.write_text(json.dumps(row, indent=1, default=_plain))
+    say(f"{label}: found {row['found']} ({wall:.0f} s)")
+    return row
+
+
+def _plain(value: object) -> object:
+    """JSON form of the numpy scalars and other values a scored row may hold."""
+    return value.item() if isinstance(value, np.generic) else str(value)
