@@ -121,9 +121,11 @@ def test_nominal_theta_reproduces_the_emulated_run(alpha):
 
 
 def test_artefacts_give_finite_indicators_below_the_cap():
-    """Every Table 5.1 artefact active (a mid-range theta) over 5 s: the run converges and phi_1..phi_3 are
-    finite, below the cap, with no flag; the signal-loss case of Sec. 4.3.2 differs from the emulated run."""
-    study = load_study(study_path(0.8)).with_settings(t_end=5.0)
+    """Every Table 5.1 artefact active (a mid-range theta) over 10 s: the run converges and phi_1..phi_3 are
+    finite, below the cap, with no flag; the signal-loss case of Sec. 4.3.2 differs from the emulated run.
+    (Over 5 s the emulated run's peaks, the base of the study files' blowup_factor 20 bounds, are still those
+    of the excitation's start, about 0.6 m/s, and the first steps' force noise passes them.)"""
+    study = load_study(study_path(0.8)).with_settings(t_end=10.0)
     theta = {"gain_fx": 1.01, "gain_fz": 0.99, "bias_fx": 5e3, "bias_fz": -5e3, "noise_fx": 5e7, "noise_fz": 5e7,
              "delay_f": 0.01, "loss_probability_f": 0.05, "loss_rate_f": 30.0, "delay_v": 0.005,
              "loss_probability_v": 0.05, "loss_rate_v": 30.0}
