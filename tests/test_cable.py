@@ -251,3 +251,88 @@ def test_total_top_force_mode_equals_increment_mode():
                 line.do_step(0.01)
             runs.append([line.get("vx_top"), line.get("fx_bottom")])
     np.testing.assert_allclose(runs[0], runs[1], rtol=1e-9)
+
+
+def _dense_newmark_with_drag(params: dict, dt: float, n_steps: int, force, vbottom) -> dict:
+    """Independent dense numpy Newmark (average acceleration, one sub-step per step) of the FMU's equations
+    with the quadratic normal drag solved to round-off, on the FMU's own matrices and static shape: the
+    reference for the banded solver, the node-by-node drag and the lower-end force output."""
+    a_ = analyse_cable(params, n_modes=1)
+    M, K, C, X = a_.M, a_.K, a_.C, a_.nodes
+    f, b = slice(2, None), slice(0, 2)
+    nf = M.shape[0] - 2
+    d = np.diff(X, axis=0)
+    length = np.linalg.norm(d, axis=1)
+    t = d / length[:, None]
+    c = 0.5 * RHO * CD * D * 0.5 * length
+    uc = 0.5 * np.clip(X[:, 1] / 1200.0, 0.0, 1.0)
+
+    def drag(vel):  # vel [nodes, 2] -> drag per node [nodes, 2]
+        out = np.zeros_like(vel)
+        for e in range(len(length)):
+            for k in (e, e + 1):
+                u = np.array([uc[k], 0.0]) - vel[k]
+                un = u - (u @ t[e]) * t[e]
+                out[k] += c[e] * np.linalg.norm(un) * un
+        return out
+
+    D0 = drag(np.zeros_like(X))
+    dD = lambda vb, v: (drag(np.vstack([vb, v.reshape(-1, 2)])) - D0).ravel()  # noqa: E731
+
+    beta, gamma, h = 0.25, 0.5, dt
+    u, v, ub = np.zeros(nf), np.zeros(nf), np.zeros(2)
+    out_v, out_r = [], []
+    for step in range(n_steps):
+        t0 = step * dt
+        F0, F1 = force(t0), (force(t0 + dt) - force(t0)) / dt
+        vb0 = np.array([vbottom(t0), 0.0])
+        ab = np.array([vbottom(t0 + dt) - vbottom(t0), 0.0]) / dt
+        ftop = np.zeros(nf)
+        ftop[-2] = F0
+        a = np.linalg.solve(M[f, f], ftop + dD(vb0, v)[2:] - C[f, f] @ v - K[f, f] @ u
+                            - M[f, b] @ ab - C[f, b] @ vb0 - K[f, b] @ ub)
+        vb1 = vb0 + ab * h
+        ub1 = ub + 0.5 * h * (vb0 + vb1)
+        ftop[-2] = F0 + F1 * h
+
+        def end(du):
+            a1 = (du - h * v - h * h * (0.5 - beta) * a) / (beta * h * h)
+            return a1, v + h * ((1 - gamma) * a + gamma * a1)
+
+        du = h * v + 0.5 * h * h * a
+        for _ in range(100):  # fixed point on the drag, to round-off
+            a1, v1 = end(du)
+            rhs = ftop + dD(vb1, v1)[2:] - M[f, b] @ ab - C[f, b] @ vb1 - K[f, b] @ ub1
+            # M a1 + C v1 + K (u + du) = rhs, with a1, v1 affine in du
+            Keff = K[f, f] + gamma / (beta * h) * C[f, f] + M[f, f] / (beta * h * h)
+            known = rhs - K[f, f] @ u + M[f, f] @ (v / (beta * h) + (0.5 / beta - 1) * a) \
+                - C[f, f] @ ((1 - gamma / beta) * v + h * (1 - 0.5 * gamma / beta) * a)
+            new = np.linalg.solve(Keff, known)
+            if np.max(np.abs(new - du)) <= 1e-15 * max(np.max(np.abs(new)), 1e-12):
+                du = new
+                break
+            du = new
+        a1, v1 = end(du)
+        u, v, ub = u + du, v1, ub1
+        reaction = (M[b, b] @ ab + C[b, b] @ vb1 + K[b, b] @ ub + M[b, f] @ a1 + C[b, f] @ v + K[b, f] @ u
+                    - dD(vb1, v)[:2])
+        out_v.append(v[-2:].copy())
+        out_r.append(-reaction)
+    return {"v_top": np.array(out_v), "force_bottom": np.array(out_r)}
+
+
+@pytest.mark.parametrize("elements", [1, 2, 3, 5, 12])
+def test_banded_integrator_with_drag_equals_a_dense_reference(elements):
+    """With drag and both ends driven, the FMU (banded factor and substitutions, drag summed node by node,
+    iterations stopped at 1e-10) equals a dense numpy Newmark of the same equations solved to round-off, for
+    short lines too (every row of a short band is a boundary row): within 1e-8 of the peaks. Large inputs make
+    the drag matter (several iterations per step)."""
+    dt, n = 0.01, 300
+    force = lambda t: 3e5 * math.sin(2 * math.pi * t / 3.0)  # noqa: E731
+    vbottom = lambda t: 0.8 * math.sin(2 * math.pi * t / 2.0)  # noqa: E731
+    params = {"n_elements": elements, "length": 400.0}
+    ref = _dense_newmark_with_drag(params, dt, n, force, vbottom)
+    sim = _fmu_response(params, dt, n, force, vbottom, 0.01)
+    for key in ("v_top", "force_bottom"):
+        peak = np.max(np.abs(ref[key]))
+        assert np.max(np.abs(sim[key] - ref[key])) < 1e-8 * peak, (key, np.max(np.abs(sim[key] - ref[key])) / peak)

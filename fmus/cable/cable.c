@@ -108,17 +108,26 @@ static void geometry(const Instance *in, Cable *cb, const double *X) {
     for (size_t k = 0; k < cb->nn; k++) cb->uc[k] = current_at(in, X[2 * k + 1]);
 }
 
+/* Drag [N] on node k from the half of element e next to it (static tangent of e), for the node velocity
+ * (vx, vz) [m/s]: 1/2 rho C_d d (l/2) |u_n| u_n, u_n the normal part of the relative velocity (current - node). */
+static void node_drag(const Cable *cb, size_t e, size_t k, double vx, double vz, double *Dx, double *Dz) {
+    double ux = cb->uc[k] - vx, uz = -vz;
+    double ut = ux * cb->tx[e] + uz * cb->tz[e];
+    double nx = ux - ut * cb->tx[e], nz = uz - ut * cb->tz[e];
+    double f = cb->cdh[e] * sqrt(nx * nx + nz * nz);
+    *Dx = f * nx;
+    *Dz = f * nz;
+}
+
 /* Drag per global DOF on the tangents in cb, node velocities vel[ng] (NULL: at rest). */
 static void drag(const Cable *cb, const double *vel, double *D) {
     memset(D, 0, cb->ng * sizeof(double));
     for (size_t e = 0; e < cb->ne; e++) {
         for (size_t k = e; k <= e + 1; k++) {
-            double ux = cb->uc[k] - (vel ? vel[2 * k] : 0.0), uz = vel ? -vel[2 * k + 1] : 0.0;
-            double ut = ux * cb->tx[e] + uz * cb->tz[e];
-            double nx = ux - ut * cb->tx[e], nz = uz - ut * cb->tz[e];
-            double f = cb->cdh[e] * sqrt(nx * nx + nz * nz);
-            D[2 * k] += f * nx;
-            D[2 * k + 1] += f * nz;
+            double dx, dz;
+            node_drag(cb, e, k, vel ? vel[2 * k] : 0.0, vel ? vel[2 * k + 1] : 0.0, &dx, &dz);
+            D[2 * k] += dx;
+            D[2 * k + 1] += dz;
         }
     }
 }
@@ -246,14 +255,21 @@ static void top_force_dynamic(const Instance *in, const Cable *cb, double s, dou
     if (in->iv[VI_top_force_is_total]) { f[0] -= cb->F0[0]; f[1] -= cb->F0[1]; }
 }
 
-/* Dynamic drag increment D(v) - D0 on the free DOFs into out[nf]; vb = lower-end velocity, v free velocities. */
-static void drag_increment(const Cable *cb, const double vb[2], const double *v, double *out) {
-    double *vel = cb->work + 2 * cb->ng, *D = cb->work + 3 * cb->ng;
-    vel[0] = vb[0];
-    vel[1] = vb[1];
-    memcpy(vel + 2, v, cb->nf * sizeof(double));
-    drag(cb, vel, D);
-    for (size_t j = 0; j < cb->nf; j++) out[j] = D[j + 2] - cb->D0[j + 2];
+/* Dynamic drag increment D(v) - D0 [N] on the free DOFs into out[nf], v the free velocities [m/s]. The drag
+ * on a free node k does not depend on the lower end's velocity: it is the sum of the half-elements k-1 and k
+ * (in this order, as drag() sums them), written node by node without drag()'s full-size scratch vectors. */
+static void drag_increment(const Cable *cb, const double *v, double *out) {
+    for (size_t k = 1; k < cb->nn; k++) {
+        double vx = v[2 * k - 2], vz = v[2 * k - 1], dx, dz, ex, ez;
+        node_drag(cb, k - 1, k, vx, vz, &dx, &dz);
+        if (k < cb->ne) {
+            node_drag(cb, k, k, vx, vz, &ex, &ez);
+            dx += ex;
+            dz += ez;
+        }
+        out[2 * k - 2] = dx - cb->D0[2 * k];
+        out[2 * k - 1] = dz - cb->D0[2 * k + 1];
+    }
 }
 
 /* Free-DOF accelerations from the equations of motion s seconds into the communication step (inputs on their
@@ -269,7 +285,7 @@ static void consistent_acceleration(Instance *in, Cable *cb, double s) {
     double ab[2] = {in->der[VR_vx_bottom], in->der[VR_vz_bottom]};
     double vb[2] = {in->r[VR_vx_bottom] + ab[0] * s, in->r[VR_vz_bottom] + ab[1] * s};
     double f[2];
-    drag_increment(cb, vb, v, a);
+    drag_increment(cb, v, a);
     top_force_dynamic(in, cb, s, f);
     a[nf - 2] += f[0];
     a[nf - 1] += f[1];
@@ -357,9 +373,9 @@ static int generalised_alpha(Instance *in, Cable *cb, double s, double h) {
     size_t nf = cb->nf;
     double *u = in->x, *v = u + nf, *a = v + nf, *ub = a + nf;
     double *known = cb->work + 4 * cb->ng, *sol = cb->work + 5 * cb->ng, *d0 = cb->work + 6 * cb->ng;
-    double *tmp = cb->work + cb->ng, *v1 = cb->work; /* drag_increment uses work[2ng..4ng) */
+    double *tmp = cb->work + cb->ng, *v1 = cb->work, *w = cb->work + 2 * cb->ng;
     double am = cb->am, af = cb->af, g = cb->g, b = cb->b;
-    double vb0[2], vb1[2], vbm[2], ab[2], ub1[2], ubm[2], f[2], diff = INFINITY, vmax;
+    double vb0[2], vb1[2], vbm[2], ab[2], ub1[2], ubm[2], f[2], diff = INFINITY, vmax, c1;
     int it;
     ab[0] = in->der[VR_vx_bottom]; ab[1] = in->der[VR_vz_bottom];
     for (int i = 0; i < 2; i++) {
@@ -387,19 +403,24 @@ static int generalised_alpha(Instance *in, Cable *cb, double s, double h) {
     known[nf - 2] += f[0];
     known[nf - 1] += f[1];
     if (af > 0.0) {
-        drag_increment(cb, vb0, v, d0);
+        drag_increment(cb, v, d0);
         for (size_t j = 0; j < nf; j++) known[j] += af * d0[j];
     }
-    for (size_t j = 0; j < nf; j++) v1[j] = v[j] + h * a[j];
+    /* Newmark's end velocity v1 = c1 du + w with w = cv v0 + ca a0 (the known part, computed once) */
+    c1 = g / (b * h);
+    for (size_t j = 0; j < nf; j++) {
+        w[j] = (1.0 - g / b) * v[j] + h * (1.0 - 0.5 * g / b) * a[j];
+        v1[j] = v[j] + h * a[j];
+    }
     for (it = 0; it < 50; it++) {
-        drag_increment(cb, vb1, v1, tmp);
+        drag_increment(cb, v1, tmp);
         for (size_t j = 0; j < nf; j++) sol[j] = known[j] + (1.0 - af) * tmp[j];
         band_solve(cb->Keff + 2 * W, nf, sol);
         diff = 0.0; vmax = 1e-3;
         for (size_t j = 0; j < nf; j++) {
-            double vn = g / (b * h) * sol[j] + (1.0 - g / b) * v[j] + h * (1.0 - 0.5 * g / b) * a[j];
-            diff = fmax(diff, fabs(vn - v1[j]));
-            vmax = fmax(vmax, fabs(vn));
+            double vn = c1 * sol[j] + w[j], dv = fabs(vn - v1[j]), av = fabs(vn);
+            if (dv > diff) diff = dv; /* comparisons rather than fmax calls; a NaN is skipped as by fmax */
+            if (av > vmax) vmax = av;
             v1[j] = vn;
         }
         /* 1e-10 relative: far below the time-discretisation error, above the round-off floor */
@@ -440,7 +461,7 @@ void model_outputs(Instance *in) {
     size_t nf = cb->nf, ne = cb->ne, top = nf - 2;
     double *u = in->x, *v = u + nf, *a = v + nf, *ub = a + nf, *r = in->r;
     double vb[2] = {r[VR_vx_bottom], r[VR_vz_bottom]}, ab[2] = {in->der[VR_vx_bottom], in->der[VR_vz_bottom]};
-    double f[2], *dD = cb->work + 4 * cb->ng, R[2];
+    double f[2], dD[2], R[2];
     top_force_dynamic(in, cb, 0.0, f);
     r[VR_x_top] = cb->X[cb->ng - 2] + u[top];
     r[VR_z_top] = cb->X[cb->ng - 1] + u[top + 1];
@@ -450,15 +471,11 @@ void model_outputs(Instance *in) {
     r[VR_fz_top_total] = cb->F0[1] + f[1];
     r[VR_x_bottom_out] = cb->X[0] + ub[0];
     r[VR_z_bottom_out] = cb->X[1] + ub[1];
-    /* dynamic force of the support on the segment: rows of the lower-end DOFs of M a + C v + K u - dD */
-    {
-        double *D = cb->work + 3 * cb->ng, *vel = cb->work + 2 * cb->ng;
-        vel[0] = vb[0]; vel[1] = vb[1];
-        memcpy(vel + 2, v, nf * sizeof(double));
-        drag(cb, vel, D);
-        dD[0] = D[0] - cb->D0[0];
-        dD[1] = D[1] - cb->D0[1];
-    }
+    /* dynamic force of the support on the segment: rows of the lower-end DOFs of M a + C v + K u - dD; the
+     * lower end's drag comes from element 0 only (the same sum as drag()'s, 0 + one term) */
+    node_drag(cb, 0, 0, vb[0], vb[1], &dD[0], &dD[1]);
+    dD[0] -= cb->D0[0];
+    dD[1] -= cb->D0[1];
     for (size_t b = 0; b < 2; b++) {
         R[b] = -dD[b];
         for (size_t q = 0; q < 2; q++)
