@@ -3,8 +3,9 @@
 Conventions of every block
 --------------------------
 * Time is in seconds and the synchronisation grid is ``t_k = k*dt``, ``k = 0..n_steps``. A block receives one
-  input sample ``x_k`` per step, a float array of shape ``(m,)`` (``m >= 1`` components), and returns its
-  output sample ``y_k`` at the same instant ``t_k``.
+  input sample ``x_k`` per step, a list of ``m >= 1`` Python floats (one per component), and returns its
+  output sample ``y_k`` at the same instant ``t_k``, a new list: per-step numpy calls on a handful of values
+  would cost more than the arithmetic.
 * Between grid samples a signal is taken to vary linearly, as the inputs of the FMUs do in the master
   (Algorithm 1, line 11): delay and zero-order hold interpolate linearly in the sample history, and the
   dynamic blocks are discretised exactly for such an input (first-order hold, ramp invariance).
@@ -19,20 +20,20 @@ Conventions of every block
   order. A run of n steps is thus a prefix of a longer run with the same seed.
 * Bitwise reproducibility on any machine with IEEE doubles: no block uses BLAS/LAPACK (``np.dot``, ``@``,
   ``scipy.linalg``) or libm transcendental functions for values it computes, since their results depend on
-  the CPU kernel or the platform library. Per-step arithmetic is plain Python float or elementwise numpy
+  the CPU kernel or the platform library. Per-step arithmetic is plain Python float (or elementwise numpy)
   arithmetic (``+ - * /``, ``sqrt``, ``floor``, ``rint``: correctly rounded, hence identical everywhere) in a
   fixed, documented evaluation order; run constants (filter coefficients) come from the pure-Python
   :func:`expm`. Sums are written out (Python >= 3.12 ``sum()`` of floats is compensated, 3.11 is not).
   The one exception is inside numpy: its normal and exponential generators (ziggurat) call libm ``exp``/``log``
   on their rare wedge and tail paths, so a libm that rounds differently could change an occasional draw.
-* ``step`` never modifies its input and may return its input or a view of its own arrays; the chain copies
-  its final output.
+* ``step`` never modifies its input.
 """
 
 from __future__ import annotations
 
 import math
 from array import array
+from operator import add
 
 import numpy as np
 
@@ -138,13 +139,14 @@ class Block:
         ``seed`` is this block's seed sequence in the chain; random blocks draw from :func:`stream` of it.
         """
 
-    def step(self, k: int, x: np.ndarray) -> np.ndarray:
+    def step(self, k: int, x: list[float]) -> list[float]:
         """Return the output at ``t_k`` for the input sample ``x`` at ``t_k``."""
         raise NotImplementedError
 
 
 class AdditiveBlock(Block):
-    """``y_k = x_k + s_k`` with an exogenous sequence ``s`` of shape (n_steps + 1, width) drawn at allocation.
+    """``y_k = x_k + s_k`` with an exogenous sequence ``s`` of shape (n_steps + 1, width) drawn at allocation
+    (kept as a list of rows of Python floats).
 
     Row k of ``s`` must depend on the seed and on k only (not on ``n_steps``).
     """
@@ -154,10 +156,10 @@ class AdditiveBlock(Block):
         raise NotImplementedError
 
     def allocate(self, dt: float, n_steps: int, width: int, seed: np.random.SeedSequence) -> None:
-        self._s = self.draw(dt, n_steps, width, seed)
+        self._s = self.draw(dt, n_steps, width, seed).tolist()
 
-    def step(self, k: int, x: np.ndarray) -> np.ndarray:
-        return x + self._s[k]
+    def step(self, k: int, x: list[float]) -> list[float]:
+        return list(map(add, x, self._s[k]))
 
 
 class ResampleBlock(Block):
@@ -184,25 +186,20 @@ class ResampleBlock(Block):
         self._w = w.tolist()
         self._a = (1.0 - w).tolist()
         self._m = width
-        # The history, one buffer seen two ways: a flat array('d') (indexing it gives Python floats, fast) and a
-        # (n_steps + 1, width) numpy view (to store a sample, and to return one without interpolation).
-        self._buf = array("d", bytes(8 * (n_steps + 1) * width))
-        self._h = np.frombuffer(self._buf, dtype=float).reshape(n_steps + 1, width)
+        self._buf = array("d", bytes(8 * (n_steps + 1) * width))  # the history: component c of step k at k m + c
 
-    def step(self, k: int, x: np.ndarray) -> np.ndarray:
-        h = self._h
-        h[k] = x
-        i = self._i[k]
-        w = self._w[k]
-        if not w:
-            return h[i]
-        a = self._a[k]
+    def step(self, k: int, x: list[float]) -> list[float]:
         b = self._buf
         m = self._m
-        if m == 1:
-            return np.array((a * b[i] + w * b[i + 1],))
-        j = i * m
-        return np.array([a * b[c] + w * b[c + m] for c in range(j, j + m)])
+        j = k * m
+        for c, v in enumerate(x):
+            b[j + c] = v
+        i = self._i[k] * m
+        w = self._w[k]
+        if not w:
+            return b[i:i + m].tolist()
+        a = self._a[k]
+        return [a * b[c] + w * b[c + m] for c in range(i, i + m)]
 
 
 class LinearBlock(Block):
@@ -247,30 +244,29 @@ class LinearBlock(Block):
         self._m = width
         self._xi = array("d", bytes(8 * (n_steps + 2) * n * width))  # xi_{k, r} of component c at (k n + r) m + c
 
-    def step(self, k: int, x: np.ndarray) -> np.ndarray:
-        u = x.tolist()
+    def step(self, k: int, x: list[float]) -> list[float]:
         z = self._xi
         m = self._m
         if k == 0:
             for r, e in enumerate(self._e0):
-                for c, v in enumerate(u):
+                for c, v in enumerate(x):
                     z[r * m + c] = e * v
         y = []
         if self._n == 1:
             c1, c2, a1, a2 = self._coef
             j = k * m
-            for c, v in enumerate(u):
+            for c, v in enumerate(x):
                 p = z[j + c]
                 z[j + m + c] = a1 * p + a2 * v
                 y.append(c1 * p + c2 * v)
         else:
             c1, c2, c3, a1, a2, a3, b1, b2, b3 = self._coef
             j = 2 * k * m
-            for c, v in enumerate(u):
+            for c, v in enumerate(x):
                 i = j + c
                 p = z[i]
                 q = z[i + m]
                 z[i + 2 * m] = a1 * p + a2 * q + a3 * v
                 z[i + 3 * m] = b1 * p + b2 * q + b3 * v
                 y.append(c1 * p + c2 * q + c3 * v)
-        return np.array(y)
+        return y

@@ -9,6 +9,7 @@ state handling, how random realisations are drawn, why there is no BLAS or libm 
 from __future__ import annotations
 
 import math
+from operator import add, mul
 
 import numpy as np
 
@@ -25,10 +26,10 @@ class Gain(Block):
         self._factor = factor
 
     def allocate(self, dt: float, n_steps: int, width: int, seed: np.random.SeedSequence) -> None:
-        fit(self.kind, "factor", self._factor, width)
+        self._factors = np.broadcast_to(fit(self.kind, "factor", self._factor, width), width).tolist()
 
-    def step(self, k: int, x: np.ndarray) -> np.ndarray:
-        return x * self._factor
+    def step(self, k: int, x: list[float]) -> list[float]:
+        return list(map(mul, x, self._factors))
 
 
 class Bias(Block):
@@ -40,10 +41,10 @@ class Bias(Block):
         self._value = value
 
     def allocate(self, dt: float, n_steps: int, width: int, seed: np.random.SeedSequence) -> None:
-        fit(self.kind, "value", self._value, width)
+        self._values = np.broadcast_to(fit(self.kind, "value", self._value, width), width).tolist()
 
-    def step(self, k: int, x: np.ndarray) -> np.ndarray:
-        return x + self._value
+    def step(self, k: int, x: list[float]) -> list[float]:
+        return list(map(add, x, self._values))
 
 
 class Noise(AdditiveBlock):
@@ -228,8 +229,8 @@ class Quantisation(Block):
     def allocate(self, dt: float, n_steps: int, width: int, seed: np.random.SeedSequence) -> None:
         fit(self.kind, "resolution", self._q, width)
 
-    def step(self, k: int, x: np.ndarray) -> np.ndarray:
-        return np.rint(x / self._q) * self._q
+    def step(self, k: int, x: list[float]) -> list[float]:
+        return (np.rint(np.array(x) / self._q) * self._q).tolist()
 
 
 class Saturation(Block):
@@ -249,8 +250,8 @@ class Saturation(Block):
         fit(self.kind, "lower", self._lo, width)
         fit(self.kind, "upper", self._hi, width)
 
-    def step(self, k: int, x: np.ndarray) -> np.ndarray:
-        return np.minimum(np.maximum(x, self._lo), self._hi)
+    def step(self, k: int, x: list[float]) -> list[float]:
+        return np.minimum(np.maximum(np.array(x), self._lo), self._hi).tolist()
 
 
 class FirstOrder(LinearBlock):

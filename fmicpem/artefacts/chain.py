@@ -23,8 +23,9 @@ class ArtefactChain:
 
     Use per run: ``reset(dt, n_steps, seed, connection)``, then ``step(k, x)`` for ``k = 0, 1, ..., n_steps``
     with the sample ``x`` (shape ``(m,)``) of the sending port at ``t_k = k*dt``; it returns a new array, the
-    value for the receiving port at ``t_k``. Call ``step(0, y(0))`` first: it initialises the history (delay
-    holds x_0 before t = 0; dynamic blocks start in equilibrium with x_0).
+    value for the receiving port at ``t_k``. :meth:`step_values` does the same on lists of Python floats (the
+    blocks compute on those; it spares the master loop the conversions). Call ``step(0, y(0))`` first: it
+    initialises the history (delay holds x_0 before t = 0; dynamic blocks start in equilibrium with x_0).
 
     Iterations: ``step(k, .)`` may be repeated, with or without ``set_state(get_state())`` before it; the
     result depends only on the inputs last given for steps ``0..k``. The state is the index of the last
@@ -85,25 +86,32 @@ class ArtefactChain:
             block.allocate(self._dt, self._n, shape[0], seq)
         self._shape = shape
 
-    def _check(self, k: int, x: np.ndarray) -> None:
+    def _check(self, k: int, shape: tuple[int, ...]) -> None:
         if self._n < 0:
             raise ArtefactError("artefact chain: reset() must be called before step()")
         if not 0 <= k <= min(self._k + 1, self._n):
             raise ArtefactError(f"artefact chain: step {k} out of order, expected 0..{min(self._k + 1, self._n)}")
         if self._shape is None:
-            self._allocate(x.shape)
-        elif x.shape != self._shape:
-            raise ArtefactError(f"artefact chain: input has shape {x.shape}, expected {self._shape}")
+            self._allocate(shape)
+        elif shape != self._shape:
+            raise ArtefactError(f"artefact chain: input has shape {shape}, expected {self._shape}")
 
     def step(self, k: int, x: np.ndarray) -> np.ndarray:
         """Process the input sample ``x`` at grid index ``k``; return the output sample at ``t_k`` (a new array)."""
         x = np.asarray(x, dtype=float)
-        if not 0 <= k <= self._k + 1 or k > self._n or x.shape != self._shape:
-            self._check(k, x)
+        if x.shape != self._shape:
+            self._check(k, x.shape)
+        return np.array(self.step_values(k, x.tolist()))
+
+    def step_values(self, k: int, x: list[float]) -> list[float]:
+        """:meth:`step` on the ``m`` values of the sample as a list of floats; returns a list (``x`` is not
+        modified; a chain without blocks returns ``x`` itself)."""
+        if not 0 <= k <= self._k + 1 or k > self._n or self._shape != (len(x),):
+            self._check(k, (len(x),))
         self._k = k
         for block in self._blocks:
             x = block.step(k, x)
-        return x.copy()
+        return x
 
     def get_state(self) -> int:
         """An opaque snapshot (the last step processed, -1 before the first)."""

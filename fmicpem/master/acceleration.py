@@ -96,20 +96,25 @@ class Broyden:
 def _solve(A: list[list[float]], b: list[float]) -> list[float] | None:
     """x with A x = b by Gaussian elimination with partial pivoting (A is small); None if A is singular."""
     n = len(b)
-    M = [list(row) + [rhs] for row, rhs in zip(A, b)]
+    M = [[*row, rhs] for row, rhs in zip(A, b)]
     for col in range(n):
-        pivot = max(range(col, n), key=lambda i: abs(M[i][col]))
-        if M[pivot][col] == 0.0:
-            return None
-        M[col], M[pivot] = M[pivot], M[col]
+        pivot = col  # the first row of largest magnitude in the column
         for i in range(col + 1, n):
-            f = M[i][col] / M[col][col]
+            if abs(M[i][col]) > abs(M[pivot][col]):
+                pivot = i
+        top = M[pivot]
+        if top[col] == 0.0:
+            return None
+        M[col], M[pivot] = top, M[col]
+        for row in M[col + 1:]:
+            f = row[col] / top[col]
             for j in range(col, n + 1):
-                M[i][j] -= f * M[col][j]
+                row[j] -= f * top[j]
     x = [0.0] * n
     for i in range(n - 1, -1, -1):
-        s = M[i][n]
+        row = M[i]
+        s = row[n]
         for j in range(i + 1, n):
-            s -= M[i][j] * x[j]
-        x[i] = s / M[i][i]
+            s -= row[j] * x[j]
+        x[i] = s / row[i]
     return x

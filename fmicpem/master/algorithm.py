@@ -26,6 +26,7 @@ import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from operator import mul
 
 import numpy as np
 
@@ -186,7 +187,7 @@ class _Node:
     __slots__ = ("slave", "inputs", "direct", "groups", "n_coupled", "exc", "exc_slopes", "ramped", "has_inputs")
 
     def __init__(self, slave: Slave, inputs: list[tuple[int, int]], direct: list[tuple[int, int]],
-                 groups: list[tuple[ArtefactChain, list[int], list[int], np.ndarray]], exc: np.ndarray | None,
+                 groups: list[tuple[ArtefactChain, list[int], list[int]]], exc: np.ndarray | None,
                  dt: float):
         self.slave, self.inputs, self.direct, self.groups = slave, inputs, direct, groups
         self.n_coupled, self.has_inputs, self.ramped = len(inputs), bool(slave.input_names), False
@@ -223,7 +224,7 @@ class _Loop:
         self.nodes = []
         for name, sl in zip(w.order, self.order):
             inputs = sorted((pos, i) for i, (comp, pos) in enumerate(w.targets) if comp == name)
-            chained = {i for _, _, conns, _ in groups.get(name, []) for i in conns}
+            chained = {i for _, _, conns in groups.get(name, []) for i in conns}
             direct = [(pos, i) for i, (comp, pos) in enumerate(w.sources) if comp == name and i not in chained]
             exc = (np.column_stack([cosim.excitation_values[k] for k in w.excited[name]])
                    if w.excited[name] else None)
@@ -248,8 +249,7 @@ class _Loop:
         recorder.bind({n: sl.outputs for n, sl in self.slaves.items()}, self.u_now)
 
     def _chains(self, system: System, w: Wiring, seed: int) -> tuple[list[ArtefactChain], dict[str, list]]:
-        """The chains of the run, reset, and per source component: (chain, output positions, connections, input
-        buffer); a chain never keeps or modifies its input array, so one buffer per chain is reused."""
+        """The chains of the run, reset, and per source component: (chain, output positions, connections)."""
         index = {c.name: i for i, c in enumerate(system.connections)}
         chains, groups = [], {}
         for spec in system.chains:
@@ -258,7 +258,7 @@ class _Loop:
             chain = ArtefactChain.from_specs(spec.artefacts)
             chain.reset(self.dt, self.n_steps, seed, spec.name, width=len(conns))
             chains.append(chain)
-            groups.setdefault(source, []).append((chain, [w.sources[i][1] for i in conns], conns, np.empty(len(conns))))
+            groups.setdefault(source, []).append((chain, [w.sources[i][1] for i in conns], conns))
         return chains, groups
 
     # -- failures ---------------------------------------------------------------------------------------------
@@ -332,10 +332,8 @@ class _Loop:
                 if not abs(v) <= bounds[c]:
                     raise self._bad_signal(c, v, t + dt * stepping)
                 u_next[c] = v
-            for chain, positions, conns, x in node.groups:
-                for i, p in enumerate(positions):
-                    x[i] = out[p]
-                for c, v in zip(conns, chain.step(k_out, x).tolist()):
+            for chain, positions, conns in node.groups:
+                for c, v in zip(conns, chain.step_values(k_out, [out[p] for p in positions])):
                     if not abs(v) <= bounds[c]:
                         raise self._bad_signal(c, v, t + dt * stepping)
                     u_next[c] = v
@@ -425,4 +423,4 @@ def _extrapolate(values: list[list[float]]) -> list[float]:
     """The polynomial through ``values`` = [u(t_n), u(t_n-1), ..., u(t_n-p)] (equal steps) evaluated at
     t_n+1: sum_j (-1)^j C(p+1, j+1) u(t_n-j), e.g. 2 u_n - u_n-1 for p = 1."""
     weights = _EXTRAPOLATION_WEIGHTS[len(values) - 1]
-    return [sum(w * v for w, v in zip(weights, column)) for column in zip(*values)]
+    return [sum(map(mul, weights, column)) for column in zip(*values)]
