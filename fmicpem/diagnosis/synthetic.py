@@ -247,17 +247,21 @@ class SyntheticCase:
         """Start of the names of this case's files at ``noise`` (default its own): records, kept results."""
         return f"{self.system}_{self.name}_noise{self.noise if noise is None else noise:g}"
 
+    def record_paths(self, folder: Path | str, noise: float | None = None) -> tuple[Path, Path]:
+        """Where :meth:`records` writes the calibration and validation records in ``folder``."""
+        stem = self.stem(noise)
+        return Path(folder) / f"{stem}_calibration.csv", Path(folder) / f"{stem}_validation.csv"
+
     def records(self, folder: Path | str, noise: float | None = None) -> tuple[Path, Path]:
         """Write the calibration and validation records of this case into ``folder`` (named after the case
-        and the noise level) and return their paths."""
+        and the noise level, :meth:`record_paths`) and return their paths."""
         study = _study(str(self.study))
         noise = self.noise if noise is None else noise
-        folder = Path(folder)
-        stem = self.stem(noise)
-        calibration = generate_record(study, self.effects, folder / f"{stem}_calibration.csv",
+        calibration_path, validation_path = self.record_paths(folder, noise)
+        calibration = generate_record(study, self.effects, calibration_path,
                                       excitation=self.calibration.excitation(study), noise=noise, seed=self.seed,
                                       duration=self.duration)
-        validation = generate_record(study, self.effects, folder / f"{stem}_validation.csv",
+        validation = generate_record(study, self.effects, validation_path,
                                      excitation=self.validation.excitation(study), noise=noise,
                                      seed=self.seed + 1, duration=self.duration)
         return calibration, validation
@@ -621,10 +625,9 @@ def _suite_row(c: SyntheticCase, where: Path, *, keep: bool, workers: int, say: 
     """The scored row of case ``c`` (at its noise level) for :func:`run_suite`, kept in ``where`` if ``keep``."""
     from fmicpem.diagnosis.engine import diagnose
 
-    label, stem = f"{c.system}/{c.name} at noise {c.noise:g}", where / c.stem()
-    kept_score, kept_diagnosis = stem.with_name(stem.name + "_score.json"), \
-        stem.with_name(stem.name + "_diagnosis.json")
-    calibration, validation = (stem.with_name(f"{stem.name}_{part}.csv") for part in ("calibration", "validation"))
+    label = f"{c.system}/{c.name} at noise {c.noise:g}"
+    kept_score, kept_diagnosis = where / f"{c.stem()}_score.json", where / f"{c.stem()}_diagnosis.json"
+    calibration, validation = c.record_paths(where)
     if keep and kept_score.exists():
         say(f"{label}: scored before ({kept_score.name})")
         return json.loads(kept_score.read_text())
