@@ -28,6 +28,7 @@ import dataclasses
 import functools
 import json
 import math
+import os
 import time
 import zlib
 from collections.abc import Callable, Mapping, Sequence
@@ -644,15 +645,23 @@ def _suite_row(c: SyntheticCase, where: Path, *, keep: bool, workers: int, say: 
             summary, error = {"significant": False, "verdict": "diagnosis failed"}, f"{type(exc).__name__}: {exc}"
         wall = time.perf_counter() - started
         if keep:
-            kept_diagnosis.write_text(json.dumps(summary, indent=1, default=str))
+            _keep(kept_diagnosis, summary)
     row = score_case(c, summary, true_gap(c, calibration, validation))
     row.update(wall_time=wall, error=error)
     if keep:
-        kept_score.write_text(json.dumps(row, indent=1, default=_plain))
+        _keep(kept_score, row)
     say(f"{label}: found {row['found']} ({wall:.0f} s)")
     return row
 
 
+def _keep(path: Path, value: dict) -> None:
+    """Write ``value`` as JSON to ``path`` atomically (a temporary file renamed), so that a suite killed while
+    writing leaves no truncated file for the resumed run to trip on."""
+    partial = path.with_name(f".{path.name}.partial")
+    partial.write_text(json.dumps(value, indent=1, default=_plain))
+    os.replace(partial, path)
+
+
 def _plain(value: object) -> object:
-    """JSON form of the numpy scalars and other values a scored row may hold."""
+    """JSON form of the numpy scalars and other values a summary or a scored row may hold."""
     return value.item() if isinstance(value, np.generic) else str(value)
