@@ -6,6 +6,7 @@ both kept."""
 from __future__ import annotations
 
 import dataclasses
+from types import SimpleNamespace
 
 import pytest
 
@@ -18,22 +19,42 @@ from fmicpem.diagnosis.records import read_record
 from fmicpem.diagnosis.replay import Replayer, error_scales
 from fmicpem.diagnosis.report import write_report
 from fmicpem.diagnosis.setup import read_setup
-from fmicpem.diagnosis.stepwise import Backward, Trial
+from fmicpem.diagnosis.stepwise import Backward, Trial, choose, close_to_best
 from fmicpem.diagnosis.synthetic import _study, case
 from fmicpem.fmu import build_all
 
 
+def _row(delta_bic: float, held_out: float, n_parameters: int = 1) -> dict:
+    return {"fit": SimpleNamespace(n_parameters=n_parameters), "delta_bic": delta_bic, "held_out": held_out}
+
+
 def _trial(delta_bic: float, held_out: float) -> Trial:
-    return Trial(0, [], {"fit": object(), "delta_bic": delta_bic, "held_out": held_out})
+    return Trial(0, [], _row(delta_bic, held_out))
 
 
 def test_close_call_rule_drops_what_does_not_pay_for_itself():
-    """Far better BIC: kept; within the margin, the held-out error decides (within 2 % the lower BIC)."""
-    assert not Backward.droppable(_trial(-50.0, 1.0))
+    """Within the BIC margin or a held-out tie, the held-out error decides; tied there, the set without the
+    effect (fewer parameters) is kept."""
+    assert not Backward.droppable(_trial(-50.0, 0.90))  # far better BIC, and the held-out error drops
+    assert Backward.droppable(_trial(-50.0, 1.0))  # a better calibration fit that the held-out data do not see
     assert Backward.droppable(_trial(+8.0, 1.0))  # costs its parameters, held-out no better
-    assert not Backward.droppable(_trial(-5.0, 0.99))  # close, held-out tie: the lower BIC (with it) decides
+    assert Backward.droppable(_trial(-5.0, 0.99))  # close, held-out tie: fewer parameters (without it) decide
     assert not Backward.droppable(_trial(+5.0, 0.90))  # close, but the held-out error clearly drops with it
     assert Backward.droppable(_trial(-5.0, 1.10))  # close, and the held-out error rises with it
+
+
+def test_candidates_the_held_out_error_cannot_separate_are_a_close_call_won_by_the_simpler():
+    """The thesis-scale case (active truncation, actuator delay at 1 % noise): a two-parameter second-order
+    actuator beats the true delay by 516 in BIC on the calibration record, but their held-out errors agree
+    within 0.3 %: a close call, won by the one-parameter delay (of the two one-parameter candidates, by the
+    lower BIC). A held-out error 2.7 % better is not a tie: the two-parameter effect keeps it."""
+    second, delay, lag = _row(-70892.4, 0.4629, 2), _row(-70375.7, 0.4617), _row(-69764.3, 0.4611)
+    far = _row(-49908.1, 0.5672)
+    close = close_to_best([second, delay, lag, far])
+    assert close == [second, delay, lag]
+    assert choose(close) is delay
+    second, delay = _row(-196020.8, 0.0592, 2), _row(-182986.0, 0.0608)
+    assert choose(close_to_best([second, delay])) is second
 
 
 @pytest.fixture(scope="module")

@@ -11,8 +11,9 @@ Decision rules (all stated in the report):
   flexible effects that fit the noise that logged driving signals carry into an open-loop replay (a
   quantiser's irregular cost can always find a step that lowers a noise-driven residual on the
   calibration record; it does not carry over);
-- among significant candidates within ``BIC_MARGIN`` of the best, the held-out error decides (unless it
-  agrees within ``HELD_OUT_TIE``, when the lower BIC, usually the simpler effect, is kept); they are
+- close calls are the significant candidates within ``BIC_MARGIN`` of the best BIC or within
+  ``HELD_OUT_TIE`` of the best held-out error; among them the held-out error decides (where it agrees
+  within ``HELD_OUT_TIE``, the one with fewer parameters is kept, then the lower BIC); they are
   reported as ambiguous, and as not separable by this excitation when their effects on the signals are
   nearly collinear (correlation above ``COLLINEAR``) or their held-out errors agree within 2 %;
 - effects are added one at a time (each on top of those already selected) until no candidate is
