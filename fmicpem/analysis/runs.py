@@ -11,6 +11,7 @@ import pickle
 from functools import lru_cache
 from pathlib import Path
 
+from fmicpem.atomic import atomic_path
 from fmicpem.execution import Task
 from fmicpem.study import Study, load_study
 from fmicpem.study.summary import run_summary
@@ -39,10 +40,8 @@ def prepare_reference(study: Study, folder: Path) -> Path:
     path = folder / REFERENCE
     if not path.exists():
         result = study.emulated_result()
-        partial = path.with_suffix(".partial")
-        with open(partial, "wb") as f:
+        with atomic_path(path) as partial, open(partial, "wb") as f:
             pickle.dump(result, f)
-        partial.replace(path)
         result.save(folder / "emulated.csv")
     return path
 

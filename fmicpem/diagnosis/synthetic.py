@@ -28,7 +28,6 @@ import dataclasses
 import functools
 import json
 import math
-import os
 import time
 import zlib
 from collections.abc import Callable, Mapping, Sequence
@@ -38,6 +37,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from fmicpem.atomic import write_text_atomic
 from fmicpem.diagnosis.effects import Effect, Effects
 from fmicpem.master import CoSimulation
 from fmicpem.study import Study, load_study
@@ -657,9 +657,7 @@ def _suite_row(c: SyntheticCase, where: Path, *, keep: bool, workers: int, say: 
 def _keep(path: Path, value: dict) -> None:
     """Write ``value`` as JSON to ``path`` atomically (a temporary file renamed), so that a suite killed while
     writing leaves no truncated file for the resumed run to trip on."""
-    partial = path.with_name(f".{path.name}.partial")
-    partial.write_text(json.dumps(value, indent=1, default=_plain))
-    os.replace(partial, path)
+    write_text_atomic(path, json.dumps(value, indent=1, default=_plain))
 
 
 def _plain(value: object) -> object:

@@ -15,6 +15,8 @@ import sqlite3
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from fmicpem.atomic import atomic_path
+
 if TYPE_CHECKING:
     import pandas as pd
 
@@ -114,12 +116,11 @@ class Store:
         """Write the time series of run ``key`` (atomically: a temporary file renamed)."""
         path = self.series_path(key, label)
         path.parent.mkdir(exist_ok=True)
-        partial = path.with_name(f".{path.name}.partial")
-        if SERIES_FORMAT == "parquet":
-            frame.to_parquet(partial)
-        else:
-            frame.to_csv(partial)
-        os.replace(partial, path)
+        with atomic_path(path) as partial:
+            if SERIES_FORMAT == "parquet":
+                frame.to_parquet(partial)
+            else:
+                frame.to_csv(partial)
         return path
 
     def load_series(self, key: str, label: str) -> "pd.DataFrame":

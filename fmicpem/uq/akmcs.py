@@ -49,6 +49,7 @@ import pandas as pd
 from scipy.spatial.distance import cdist
 from scipy.stats import beta, norm
 
+from fmicpem.atomic import write_text_atomic
 from fmicpem.uq._rng import child_seed, rng as _rng
 from fmicpem.uq.design import check_independent
 from fmicpem.uq.limit_state import LimitState
@@ -273,9 +274,7 @@ class AKMCSJournal:
 
     def _write(self) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        temporary = self.path.with_name(self.path.name + ".tmp")
-        temporary.write_text("".join(json.dumps(e) + "\n" for e in self.entries))
-        os.replace(temporary, self.path)
+        write_text_atomic(self.path, "".join(json.dumps(e) + "\n" for e in self.entries))
 
 
 @dataclass
