@@ -6,8 +6,10 @@ extrapolated first iterate, eps_v = 1e-6 m/s, eps_f = 0.1 N) and excitation tau(
 
 * the emulated system (identity chains removed);
 * the signal-loss case of thesis Sec. 4.3.2, theta = (1 %, 0.1, 1 %, 0.1) (docs/active_truncation.md);
-* the median sample of thesis Fig. 5.4, every Table 5.1 artefact active (model-scale values of its caption
-  converted to full scale; delays taken as full scale).
+* the median sample of thesis Fig. 5.4, every Table 5.1 artefact active (the model-scale values of its
+  caption converted to full scale: delays 2.6 and 1.3 ms become 20.1 and 10.1 ms). In the Table 5.1 system
+  this sample diverges (docs/active_truncation_study.md); ``--variant force_filter`` runs the study files
+  with the force low-pass, where it does not.
 
 Reported per case: wall time of ``CoSimulation.run`` (FMU instantiation and static analysis included),
 simulated seconds per wall-clock second (target: >= 20 for an artefact run at alpha = 0.8), mean passes
@@ -41,8 +43,8 @@ def median_sample(study: Study) -> dict[str, float]:
     dt = study.settings.dt
     return {"gain_fx": 0.997, "gain_fz": 0.97, "bias_fx": to_full(-0.012, "force", LAMBDA),
             "bias_fz": to_full(0.28, "force", LAMBDA), "noise_fx": to_full(0.040 ** 2, "force_squared", LAMBDA),
-            "noise_fz": to_full(0.037 ** 2, "force_squared", LAMBDA), "delay_f": 2.6e-3, "loss_probability_f": 0.075,
-            "loss_rate_f": 0.47 / dt, "delay_v": 1.3e-3, "loss_probability_v": 0.068, "loss_rate_v": 0.17 / dt}
+            "noise_fz": to_full(0.037 ** 2, "force_squared", LAMBDA), "delay_f": to_full(2.6e-3, "time", LAMBDA), "loss_probability_f": 0.075,
+            "loss_rate_f": 0.47 / dt, "delay_v": to_full(1.3e-3, "time", LAMBDA), "loss_probability_v": 0.068, "loss_rate_v": 0.17 / dt}
 
 
 def monolithic_ratios(study: Study, repeat: int) -> list[str]:
@@ -74,13 +76,16 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--alpha", type=float, default=0.8, choices=(0.8, 0.5, 0.2))
     parser.add_argument("--stop-time", type=float, default=None, help="duration T [s] (default: the study's)")
+    parser.add_argument("--variant", default="", choices=("", "force_filter"),
+                        help="study-file variant (default: the Table 5.1 system)")
     parser.add_argument("--monolithic", action="store_true", help="also the ratio to one full-line CableSegment")
     parser.add_argument("--repeat", type=int, default=3, help="runs per case of --monolithic (best kept)")
     args = parser.parse_args()
     warnings.simplefilter("ignore")
-    study = load_truncation_study(args.alpha, args.stop_time)
+    study = load_truncation_study(args.alpha, args.stop_time, args.variant)
     t_end = study.settings.t_end
-    print(f"# Active truncation benchmark, alpha = {args.alpha}, T = {t_end:g} s "
+    print(f"# Active truncation benchmark, alpha = {args.alpha}{' ' + args.variant if args.variant else ''}, "
+          f"T = {t_end:g} s "
           f"({platform.processor() or platform.machine()}, Python {platform.python_version()}, fmpy {fmpy.__version__})\n")
     print("| run | wall time [s] | simulated s per wall s | mean passes per step | status |")
     print("|---|---|---|---|---|")
