@@ -44,6 +44,21 @@ def test_evaluate_at_nominal_theta_is_capped_and_flagged_and_shows_progress(caps
     assert "phi = 15.0000" in captured.out and "flags: identical" in captured.out and captured.err == ""
 
 
+@pytest.mark.parametrize("command", ["fidelity", "diagnose"])
+def test_dask_local_takes_the_number_of_workers(command):
+    """--dask local with --workers N names a LocalCluster of N processes (the options used to exclude each
+    other, so a LocalCluster always had the default size); a scheduler address passes through."""
+    from fmicpem.cli import build_parser
+    from fmicpem.cli.options import executor
+
+    extra = ["--measured", "run.csv"] if command == "diagnose" else []
+    args = build_parser().parse_args([command, "study.toml", *extra, "--dask", "local", "--workers", "3"])
+    assert (executor(args), args.workers) == ("dask-local", 3)
+    args = build_parser().parse_args([command, "study.toml", *extra, "--dask", "tcp://10.0.0.1:8786"])
+    assert executor(args) == "tcp://10.0.0.1:8786"
+    assert executor(build_parser().parse_args([command, "study.toml", *extra])) == "local"
+
+
 def test_progress_line_rewrites_in_place_and_is_silent_when_quiet():
     """One '\\rlabel: NN%' per new percentage, a new line per label, a final newline; nothing with quiet."""
     stream = io.StringIO()

@@ -145,9 +145,10 @@ def test_diagnosis_finds_the_delay_and_does_not_flag_a_clean_record(study, tmp_p
     assert blocks[0]["block"] == "chain actuator" and blocks[0]["verdict"] == "differs"
     assert blocks[0]["rms_over_noise"] > 1.5 * blocks[1]["rms_over_noise"]  # localised to the actuator
 
-    # two worker processes screen and calibrate: the same numbers
-    twin = Diagnosis(study, cal, [val], channels=channels, workers=2).run().summary
-    assert twin["rounds"] == s["rounds"] and twin["gap_reduction"] == s["gap_reduction"]
+    # two worker processes screen and calibrate, in a local pool and in a Dask LocalCluster: the same numbers
+    for executor in ("local", "dask-local"):
+        twin = Diagnosis(study, cal, [val], channels=channels, workers=2, executor=executor).run().summary
+        assert twin["rounds"] == s["rounds"] and twin["gap_reduction"] == s["gap_reduction"], executor
 
     clean = make_record(study, Effects(), tmp_path / "clean.csv", seed=3, noise=0.01)
     clean_val = make_record(study, Effects(), tmp_path / "clean_val.csv", seed=4, rms=1.5, noise=0.01)

@@ -9,7 +9,7 @@ import os
 import sys
 from pathlib import Path
 
-from fmicpem.cli.options import add_quiet
+from fmicpem.cli.options import add_executor, add_quiet, executor
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -30,16 +30,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="TOML file with a [diagnosis] table to use instead of the study's")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="write diagnosis.json, figures and report.html here")
-    p.add_argument("--workers", type=int, default=1, metavar="N",
-                   help="processes that screen and calibrate candidates (same results for any N; see "
-                        "docs/diagnosis.md for its measured speed-up)")
+    add_executor(p, 1, "the screenings and calibrations of candidates (speed-up: docs/diagnosis.md)")
     p.add_argument("--json", action="store_true", help="print diagnosis.json to stdout")
     add_quiet(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.workers > 1 and "openturns" not in sys.modules:
+    if (args.workers > 1 or args.dask) and "openturns" not in sys.modules:
         # OpenTURNS' OpenMP threads spin in this waiting process and take a core from the workers
         os.environ.setdefault("OMP_NUM_THREADS", "1")
     from fmicpem.diagnosis.engine import diagnose
@@ -48,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
     build_all()
     progress = None if args.quiet else (lambda message: print(f"diagnose: {message}", file=sys.stderr))
     summary = diagnose(args.study, args.measured, args.validate, out=args.out, channels=args.channels,
-                       workers=args.workers, progress=progress)
+                       workers=args.workers, progress=progress, executor=executor(args))
     if args.json:
         from fmicpem.diagnosis.output import _json_default
 

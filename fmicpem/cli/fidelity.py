@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from fmicpem.cli.options import ProgressLine, add_quiet
+from fmicpem.cli.options import ProgressLine, add_executor, add_quiet, executor
 
 
 def default_out(study: Path) -> Path:
@@ -23,11 +23,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                    "PC-Kriging, and writes OUT/summary.json, figures and OUT/report.html.")
     p.add_argument("study", type=Path, metavar="STUDY", help="study file (TOML, see docs/study-file.md)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default out/<folder>-<study name>)")
-    where = p.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
-    where.add_argument("--dask", metavar="ADDRESS|local", default=None,
-                       help="run on Dask: 'local' starts a LocalCluster of --workers processes, or a scheduler "
-                            "address tcp://host:port")
+    add_executor(p, 2, "the co-simulations")
     p.add_argument("--resume", action="store_true", help="continue an analysis in OUT without redoing finished runs")
     p.add_argument("--budget", type=int, default=None, help="most AK-MCS co-simulations (0 skips Step 3)")
     p.add_argument("--stop-time", type=float, default=None, help="override the study's duration T [s]")
@@ -41,7 +37,6 @@ def run(args: argparse.Namespace) -> int:
     from fmicpem.fmu import build_all
 
     build_all()
-    executor = "local" if args.dask is None else ("dask-local" if args.dask == "local" else args.dask)
 
     line = ProgressLine(args.quiet)
 
@@ -54,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
         line(format_progress(p), p.done / p.total)
 
     out = args.out or default_out(args.study)
-    result = FidelityAnalysis(args.study, out, executor=executor, workers=args.workers, resume=args.resume,
+    result = FidelityAnalysis(args.study, out, executor=executor(args), workers=args.workers, resume=args.resume,
                               budget=args.budget, stop_time=args.stop_time, log=log,
                               progress=progress).run()
     line.close()

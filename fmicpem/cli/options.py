@@ -35,6 +35,22 @@ def parse_assignments(items: list[str]) -> dict[str, float | int | bool | str]:
     return out
 
 
+def add_executor(parser: argparse.ArgumentParser, workers: int, what: str) -> None:
+    """``--workers N`` (default ``workers``) and ``--dask ADDRESS|local``: where ``what`` runs (the value of
+    :func:`executor`)."""
+    parser.add_argument("--workers", type=int, default=workers,
+                        help=f"worker processes that run {what}, locally or in a Dask LocalCluster (default "
+                             f"{workers}; the results do not depend on it)")
+    parser.add_argument("--dask", metavar="ADDRESS|local", default=None,
+                        help="run on Dask: 'local' starts a LocalCluster of --workers processes, or the address "
+                             "tcp://host:port of a running scheduler (its workers need fmicpem)")
+
+
+def executor(args: argparse.Namespace) -> str:
+    """The executor ``add_executor``'s options name: "local", "dask-local" or a scheduler address."""
+    return "local" if args.dask is None else ("dask-local" if args.dask == "local" else args.dask)
+
+
 def add_quiet(parser: argparse.ArgumentParser) -> None:
     """``--quiet``: no progress display (for scripts)."""
     parser.add_argument("--quiet", action="store_true", help="no progress display on stderr")

@@ -73,12 +73,13 @@ class DiagnosisResult:
 class Diagnosis:
     """Diagnose the gap between ``study``'s model and the ``measured`` record; ``validate``: records with
     another excitation for the held-out checks; ``channels``: a channel file overriding the study's
-    ``[diagnosis]`` table; ``workers``: processes that screen and calibrate candidates (the results do not
-    depend on it)."""
+    ``[diagnosis]`` table; ``workers``: processes that screen and calibrate candidates, on ``executor``
+    ("local", "dask-local" or a Dask scheduler address, as for studies; the results depend on neither)."""
 
     def __init__(self, study: Study | str | Path, measured: str | Path, validate: Sequence[str | Path] = (),
-                 channels: str | Path | None = None, progress: Progress | None = None, workers: int = 1):
-        self.workers = workers
+                 channels: str | Path | None = None, progress: Progress | None = None, workers: int = 1,
+                 executor: str = "local"):
+        self.workers, self.executor = workers, executor
         self.study = study if isinstance(study, Study) else load_study(study)
         self.setup = read_setup(self.study, channels)
         self.replayer = Replayer(self.study, self.setup)
@@ -122,7 +123,7 @@ class Diagnosis:
         rss_now = objective.rss(fixed)
         held_now = held_start = sum(h.rss(fixed) for h in held)
         lengths = _lengths(record, rep.compared, cal_mask)
-        with Workers(objective, self.workers) as workers:
+        with Workers(objective, self.workers, self.executor) as workers:
             while len(selected) < MAX_EFFECTS:
                 taken = {(f.candidate.kind, f.candidate.location) for f in selected}
                 pool = [c for c in lib.candidates if (c.kind, c.location) not in taken]
@@ -322,10 +323,10 @@ def _ambiguities(chosen: dict, close: list[dict], objective: Objective, fixed: E
 
 def diagnose(study: Study | str | Path, measured: str | Path, validate: Sequence[str | Path] = (),
              out: str | Path | None = None, channels: str | Path | None = None, workers: int = 1,
-             progress: Progress | None = None) -> dict:
+             progress: Progress | None = None, executor: str = "local") -> dict:
     """Run a :class:`Diagnosis` and return its summary; with ``out`` also write diagnosis.json, the figures
     and report.html there (see :func:`fmicpem.diagnosis.output.write_outputs`)."""
-    result = Diagnosis(study, measured, validate, channels, progress, workers).run()
+    result = Diagnosis(study, measured, validate, channels, progress, workers, executor).run()
     if out is not None:
         from fmicpem.diagnosis.output import write_outputs
 

@@ -1,10 +1,12 @@
-"""Screening and calibration of candidates on several worker processes.
+"""Screening and calibration of candidates on several worker processes, on the executors studies run on.
 
-A local process pool (spawned, one BLAS thread each, as the study executors start theirs:
+``"local"``: a local process pool (spawned, one BLAS thread each, as the study executors start theirs:
 :func:`fmicpem.execution.worker.single_threaded_env`) whose workers each receive one copy of the
-:class:`~.calibrate.Objective` at start-up, so that a task carries only a candidate and the effects fixed
-so far. Each task is the same computation as in one process, so the results do not depend on the number of
-workers. With one worker everything runs in the calling process.
+:class:`~.calibrate.Objective` at start-up. ``"dask-local"`` or a scheduler address: a Dask cluster
+(:func:`fmicpem.execution.backends.dask_client`); the pickled objective is scattered to every worker once
+and unpickled there once. Either way a task carries only a candidate and the effects fixed so far. Each
+task is the same computation as in one process, so the results depend neither on the executor nor on the
+number of workers. With one local worker everything runs in the calling process.
 
 Set ``OMP_NUM_THREADS=1`` before OpenTURNS is imported in a process that uses several workers (``fmicpem
 diagnose --workers N`` does): its OpenMP threads spin in the waiting process and, on a 2-core machine, took
@@ -13,6 +15,7 @@ a core from the workers (2 workers were then no faster than 1; with it, 1.4x on 
 
 from __future__ import annotations
 
+import hashlib
 import multiprocessing
 import pickle
 from collections.abc import Sequence
@@ -21,9 +24,11 @@ from concurrent.futures import ProcessPoolExecutor
 from fmicpem.diagnosis.calibrate import Fit, Objective, calibrate, screen
 from fmicpem.diagnosis.candidates import Candidate
 from fmicpem.diagnosis.effects import Effects
+from fmicpem.execution.backends import close_dask, dask_client, is_dask, unknown_executor
 from fmicpem.execution.worker import single_threaded_env
 
 _OBJECTIVE: Objective | None = None
+_DIGEST: str | None = None  # of the pickled objective a Dask worker holds
 
 
 def _start(blob: bytes) -> None:
@@ -39,23 +44,48 @@ def _task(what: str, candidate: Candidate, fixed: Effects, extra) -> tuple[objec
     return out, _OBJECTIVE.evaluations - before
 
 
-class Workers:
-    """``workers`` processes (>= 1) serving screenings and calibrations on ``objective``; a context manager."""
+def _dask_task(blob: bytes, digest: str, what: str, candidate: Candidate, fixed: Effects,
+               extra) -> tuple[object, int]:  # noqa: ANN001
+    """:func:`_task` on a Dask worker, which unpickles the scattered objective ``blob`` once."""
+    global _DIGEST
+    if _DIGEST != digest:
+        _start(blob)
+        _DIGEST = digest
+    return _task(what, candidate, fixed, extra)
 
-    def __init__(self, objective: Objective, workers: int = 1):
+
+class Workers:
+    """``workers`` processes (>= 1) serving screenings and calibrations on ``objective``; a context manager.
+    ``executor``: "local" (a process pool), "dask-local" (a Dask LocalCluster of ``workers`` processes) or a
+    Dask scheduler address (its workers; ``workers`` is then ignored)."""
+
+    def __init__(self, objective: Objective, workers: int = 1, executor: str = "local"):
         if workers < 1:
             raise ValueError(f"workers must be at least 1, not {workers}")
-        self.objective, self._pool = objective, None
-        if workers > 1:
-            with single_threaded_env():
-                self._pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                                                 initializer=_start, initargs=(pickle.dumps(objective),))
+        self.objective, self._pool, self._dask = objective, None, None
+        if executor == "local":
+            if workers > 1:
+                with single_threaded_env():
+                    self._pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                                                     initializer=_start, initargs=(pickle.dumps(objective),))
+        elif is_dask(executor):
+            client, cluster = dask_client(executor, workers)
+            blob = pickle.dumps(objective)
+            self._dask = (client, cluster, client.scatter(blob, broadcast=True), hashlib.sha1(blob).hexdigest())
+        else:
+            raise unknown_executor(executor)
+
+    def _submit(self, what: str, candidate: Candidate, fixed: Effects, extra):  # noqa: ANN001, ANN202
+        if self._dask is None:
+            return self._pool.submit(_task, what, candidate, fixed, extra)
+        client, _, blob, digest = self._dask
+        return client.submit(_dask_task, blob, digest, what, candidate, fixed, extra, pure=False)
 
     def _map(self, what: str, candidates: Sequence[Candidate], fixed: Effects, extra) -> list:  # noqa: ANN001
-        if self._pool is None:
+        if self._pool is None and self._dask is None:
             run = screen if what == "screen" else calibrate
             return [run(c, self.objective, fixed, extra) for c in candidates]
-        futures = [self._pool.submit(_task, what, c, fixed, extra) for c in candidates]
+        futures = [self._submit(what, c, fixed, extra) for c in candidates]
         results = []
         for future in futures:
             out, evaluations = future.result()
@@ -74,6 +104,8 @@ class Workers:
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(cancel_futures=True)
+        if self._dask is not None:
+            close_dask(*self._dask[:2])
 
     def __enter__(self) -> Workers:
         return self

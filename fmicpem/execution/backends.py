@@ -21,10 +21,13 @@ from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from multiprocessing.connection import Connection
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 from fmicpem.execution.tasks import Task
 from fmicpem.execution.worker import THREAD_ENV, execute, failure, single_threaded_env
+
+if TYPE_CHECKING:
+    from distributed import Client, LocalCluster
 
 #: Scheduler settings of the LocalCluster that "dask-local" starts: no run waits on a worker behind another
 #: (so a worker's death is blamed on the one run it ran), and a run is failed after the second worker it was
@@ -172,23 +175,10 @@ class DaskCluster:
     shared_fate = False
 
     def __init__(self, address: str, workers: int) -> None:
-        try:
-            import dask
-            from distributed import Client, KilledWorker, LocalCluster
-        except ImportError:
-            raise ValueError(f"executor {address!r} needs Dask: pip install 'fmicpem[dask]'") from None
+        from distributed import KilledWorker
+
         self._killed = KilledWorker
-        self._cluster = None
-        if address == "dask-local":
-            # The scheduler's HTTP server on a free loopback port (dashboard_address=None would still take 8787).
-            with dask.config.set(LOCAL_CLUSTER_CONFIG):
-                self._cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                             dashboard_address="127.0.0.1:0", env=dict(THREAD_ENV),
-                                             silence_logs=logging.ERROR)
-            self._client = Client(self._cluster)
-        else:
-            self._client = Client(address)
-            self._client.wait_for_workers(1, timeout=60)
+        self._client, self._cluster = dask_client(address, workers)
         self._executor = self._client.get_executor(pure=False)
         self.slots = sum(self._client.nthreads().values())
 
@@ -203,9 +193,45 @@ class DaskCluster:
                 for task in tasks]
 
     def close(self) -> None:
-        self._client.close()
-        if self._cluster is not None:
-            self._cluster.close()
+        close_dask(self._client, self._cluster)
+
+
+def dask_client(address: str, workers: int) -> tuple[Client, LocalCluster | None]:
+    """A Dask client and, for ``"dask-local"``, the ``LocalCluster`` of ``workers`` single-threaded processes
+    it started (:data:`LOCAL_CLUSTER_CONFIG`); for a scheduler address, a client of that running cluster
+    (after its first worker has joined) and None."""
+    try:
+        import dask
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise ValueError(f"executor {address!r} needs Dask: pip install 'fmicpem[dask]'") from None
+    if address != "dask-local":
+        client = Client(address)
+        client.wait_for_workers(1, timeout=60)
+        return client, None
+    # The scheduler's HTTP server on a free loopback port (dashboard_address=None would still take 8787).
+    with dask.config.set(LOCAL_CLUSTER_CONFIG):
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address="127.0.0.1:0", env=dict(THREAD_ENV), silence_logs=logging.ERROR)
+    return Client(cluster), cluster
+
+
+def close_dask(client: Client, cluster: LocalCluster | None) -> None:
+    """Close a :func:`dask_client` client and the cluster it started, if any."""
+    client.close()
+    if cluster is not None:
+        cluster.close()
+
+
+def unknown_executor(executor: str) -> ValueError:
+    """The error for an executor that is none of "local", "dask-local" or a scheduler address."""
+    return ValueError(f"unknown executor {executor!r}: use 'local', 'dask-local' or a scheduler address "
+                      "such as 'tcp://host:8786'")
+
+
+def is_dask(executor: str) -> bool:
+    """Whether ``executor`` names a Dask cluster: ``"dask-local"`` or a scheduler address."""
+    return executor == "dask-local" or "://" in executor
 
 
 @contextlib.contextmanager
@@ -215,11 +241,10 @@ def open_backend(executor: str, workers: int) -> Iterator[Backend]:
         raise ValueError(f"workers must be at least 1, not {workers}")
     if executor == "local":
         backend: Backend = LocalPool(workers)
-    elif executor == "dask-local" or "://" in executor:
+    elif is_dask(executor):
         backend = DaskCluster(executor, workers)
     else:
-        raise ValueError(f"unknown executor {executor!r}: use 'local', 'dask-local' or a scheduler address "
-                         "such as 'tcp://host:8786'")
+        raise unknown_executor(executor)
     try:
         yield backend
     finally:
