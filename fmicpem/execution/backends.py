@@ -175,10 +175,10 @@ class DaskCluster:
     shared_fate = False
 
     def __init__(self, address: str, workers: int) -> None:
+        self._client, self._cluster = dask_client(address, workers)  # first: its error when Dask is missing
         from distributed import KilledWorker
 
         self._killed = KilledWorker
-        self._client, self._cluster = dask_client(address, workers)
         self._executor = self._client.get_executor(pure=False)
         self.slots = sum(self._client.nthreads().values())
 
