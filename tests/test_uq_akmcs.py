@@ -2,6 +2,7 @@
 function, batch selection, budget stop, seeds, RQ2 verdict, no failure found, population sizes, resume from the
 journal."""
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, replace
 
 import numpy as np
@@ -36,7 +37,7 @@ def crude_mc(f, n_chunks, seed=123, chunk=1_000_000):
     return sum(np.count_nonzero(f(gen.standard_normal((chunk, 2))) <= 0) for _ in range(n_chunks)) / (n_chunks * chunk)
 
 
-def run(f, calls, limit=LimitState(0.0), journal=None, initial=16, design_seed=0, **kw):
+def run(f, calls, limit=LimitState(0.0), journal=None, initial=16, design_seed=0, executor=None, **kw):
     design = nested_lhs(DIST, initial, seed=design_seed)
 
     def evaluate(x):
@@ -44,7 +45,7 @@ def run(f, calls, limit=LimitState(0.0), journal=None, initial=16, design_seed=0
         return f(x)
 
     options = dict(batch_size=8, pck=FITTER, seed=1, budget=200) | kw
-    return AKMCS(DIST, limit, **options).run(design.x, f(design.x), evaluate, journal)
+    return AKMCS(DIST, limit, **options).run(design.x, f(design.x), evaluate, journal, executor)
 
 
 def test_example_12_pf_within_its_confidence_interval():
@@ -96,16 +97,18 @@ def test_one_step_meeting_the_stop_rule_does_not_stop_when_two_are_asked():
 
 def test_budget_stop_and_seed_determinism():
     """With a budget of 8 and batches of 5 the run stops after 5 + 3 evaluations, not converged; the same
-    seed repeats the run exactly, and OpenTURNS' global random generator is left as it was."""
+    seed repeats the run exactly, also with the PC-Kriging starts on an executor (threads here; processes in
+    test_uq_pck), and OpenTURNS' global random generator is left as it was."""
     ot.RandomGenerator.SetSeed(42)
-    a, b = (run(four_branch, [], batch_size=5, budget=8, n_mc_initial=20_000, chunk_size=20_000)
-            for _ in range(2))
+    with ThreadPoolExecutor(2) as threads:
+        a, b = (run(four_branch, [], executor=executor, batch_size=5, budget=8, n_mc_initial=20_000,
+                    chunk_size=20_000) for executor in (None, threads))
     after = np.asarray(ot.Normal().getSample(3))
     ot.RandomGenerator.SetSeed(42)
     assert np.array_equal(after, np.asarray(ot.Normal().getSample(3)))
     assert not a.converged and a.reason == "budget spent" and len(a.Y) == 16 + 8
     assert [h.n_added for h in a.history] == [5, 3, 0]
-    assert np.array_equal(a.X, b.X) and a.pf == b.pf and a.seed == 1
+    assert same(a, b) and a.seed == 1
 
 
 def test_batch_from_clusters_of_the_margin():

@@ -1,5 +1,5 @@
 """PC-Kriging (fmicpem.uq.pck): numpy Matern 5/2 predictor against OpenTURNS, interpolation, gain over the
-PCE alone, seeds."""
+PCE alone, seeds, the starts on a process pool."""
 
 import pickle
 
@@ -7,8 +7,9 @@ import numpy as np
 import openturns as ot
 import pytest
 
+from fmicpem.execution.backends import spawned_pool
 from fmicpem.uq.design import nested_lhs
-from fmicpem.uq.pck import PCK, matern52
+from fmicpem.uq.pck import NO_SUCCESS, PCK, matern52
 
 DIST = ot.JointDistribution([ot.Normal(1, 0.1), ot.Uniform(0, 2), ot.Normal(0, 1), ot.Uniform(-1, 1)])
 
@@ -71,3 +72,52 @@ def test_pickle_round_trip(fitted):
     x = np.asarray(DIST.getSample(50))
     assert np.array_equal(again.predict(x)[0], fitted.predict(x)[0])
     assert np.array_equal(again.pce.predict(x), fitted.pce.predict(x))
+
+
+class Recording:
+    """An executor passing its tasks on to ``pool`` and keeping their futures."""
+
+    def __init__(self, pool):
+        self.pool, self.futures = pool, []
+
+    def submit(self, fn, *args):
+        self.futures.append(self.pool.submit(fn, *args))
+        return self.futures[-1]
+
+
+def test_starts_on_a_process_pool_give_bitwise_the_same_fit():
+    """Same seed, same fit for every worker count: a PCK on 80 points of the 4-D function with 6 BOBYQA starts
+    (5 LHS and an extra start_scale), fitted in one ot.MultiStart (executor None) and with one task per start
+    on a 2-process pool, has bitwise the same optimal log-likelihood, length scales, amplitude, trend
+    coefficients and predicted mean and std on 500 points. The starts reach different optima, so the pick of
+    the best one is exercised, and the pool's fit is the best of its tasks."""
+    d = nested_lhs(DIST, 80, seed=2)
+    x, y = d.x, model(d.x)
+    fitter, extra = PCK(DIST, n_starts=5, seed=11), 0.5 * (x.max(axis=0) - x.min(axis=0))
+    alone = fitter.fit(x, y, start_scale=extra)
+    with spawned_pool(2) as pool:
+        recording = Recording(pool)
+        pooled = fitter.fit(x, y, pce_result=alone.pce, start_scale=extra, executor=recording)
+    optima = [f.result()[0] for f in recording.futures]
+    assert len(optima) == 6 and len(set(optima)) > 1 and pooled.log_likelihood == max(optima)
+    assert pooled.log_likelihood == alone.log_likelihood and pooled.amplitude == alone.amplitude
+    assert np.array_equal(pooled.scale, alone.scale) and np.array_equal(pooled.beta, alone.beta)
+    test = np.asarray(DIST.getSample(500))
+    for a, b in zip(pooled.predict(test), alone.predict(test)):
+        assert np.array_equal(a, b)
+
+
+def test_a_failed_local_search_is_told_by_multistarts_message():
+    """A start whose local search fails makes a one-start ot.MultiStart raise a RuntimeError naming
+    NO_SUCCESS, which a pool task reads as "this start failed" (MultiStart skips such starts)."""
+    class Failing(ot.OpenTURNSPythonFunction):
+        def __init__(self):
+            super().__init__(1, 1)
+
+        def _exec(self, x):
+            raise ValueError("no value here")
+
+    problem = ot.OptimizationProblem(ot.Function(Failing()))
+    problem.setBounds(ot.Interval([-1.0], [1.0]))
+    with pytest.raises(RuntimeError, match=NO_SUCCESS):
+        ot.MultiStart(ot.NLopt(problem, "LN_BOBYQA"), [[0.5]]).run()

@@ -15,12 +15,14 @@ empty), ``summary.json``, ``surrogates.pkl`` (for ``fmicpem assess`` / ``bounds-
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import json
 import pickle
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -32,6 +34,7 @@ from fmicpem.analysis.report import write_report
 from fmicpem.analysis.summary import summarise
 from fmicpem.analysis.values import indicator_values
 from fmicpem.execution import Store, make_tasks, record_series, run_batch
+from fmicpem.execution.backends import spawned_pool
 from fmicpem.fidelity.indicators import PHI_MIN
 from fmicpem.study import Study
 from fmicpem.uq import (AKMCS, PCK, AKMCSJournal, FidelityBounds, LimitState, SparsePCE, nested_lhs, optimal_design,
@@ -61,7 +64,9 @@ class AnalysisResult:
 class FidelityAnalysis:
     """The analysis of the study file ``study_path`` into the folder ``out``.
 
-    executor: "local", "dask-local" or a Dask scheduler address; workers: processes (local/dask-local);
+    executor: "local", "dask-local" or a Dask scheduler address; workers: processes (local/dask-local; with
+    "local" and more than one, Step 3's PC-Kriging fits run their starts on a pool of that many too, with the
+    same numbers; on Dask they run in this process);
     resume: continue a killed analysis in ``out``; budget: overrides the study's AK-MCS budget;
     stop_time: overrides the duration T [s] (quick looks); log: receives messages; progress: receives a
     :class:`fmicpem.execution.Progress` after every stored run.
@@ -135,7 +140,8 @@ class FidelityAnalysis:
                        pck=PCK(distribution, pce=fitter), seed=study.settings.seed)
             y = Y[study.reliability_indicator]
             ok = np.isfinite(y)
-            result.akmcs = ak.run(design.x[ok], y[ok], evaluate, journal)
+            with self._fit_pool() as pool:
+                result.akmcs = ak.run(design.x[ok], y[ok], evaluate, journal, executor=pool)
             result.bounds = FidelityBounds(result.akmcs.pck, limit, study.nominal, quantile_ranges(distribution))
             if settings.design is not None:
                 self._say("optimal control-system design (Eq. 3.12)")
@@ -161,6 +167,20 @@ class FidelityAnalysis:
         write_report(study, result, self.out)
         store.close()
         return result
+
+    @contextlib.contextmanager
+    def _fit_pool(self) -> Iterator[ProcessPoolExecutor | None]:
+        """Where Step 3's PC-Kriging fits run their starts: with the local executor and more than one worker,
+        a pool of ``workers`` processes (:func:`~fmicpem.execution.backends.spawned_pool`) open for the
+        block; else None, in this process (on Dask too)."""
+        if self.executor != "local" or self.workers < 2:
+            yield None
+            return
+        pool = spawned_pool(self.workers)
+        try:
+            yield pool
+        finally:
+            pool.shutdown(cancel_futures=True)
 
     def _check_code(self, store: Store) -> None:
         """Warn (one line) when stored runs were made by other code than the current ``store.code``."""

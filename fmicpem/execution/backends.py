@@ -121,6 +121,18 @@ def _exit_with_parent(parent: int) -> None:
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
+def spawned_pool(workers: int, context: multiprocessing.context.BaseContext | None = None) -> ProcessPoolExecutor:
+    """A ``ProcessPoolExecutor`` of ``workers`` processes started now (``context``, default spawn) with one
+    thread per numerical library (:func:`single_threaded_env`; a pool left to start its workers on demand
+    would start them outside it), each ending itself when this process dies. Raises ``BrokenProcessPool``
+    when they die at start-up."""
+    with single_threaded_env():
+        pool = ProcessPoolExecutor(workers, mp_context=context or multiprocessing.get_context("spawn"),
+                                   initializer=_exit_with_parent, initargs=(os.getpid(),))
+        wait([pool.submit(os.getpid) for _ in range(workers)])[0].pop().result()
+    return pool
+
+
 class LocalPool:
     """``ProcessPoolExecutor`` of ``workers`` spawned processes (no fork: FMU libraries and OpenTURNS' threads
     start clean), started with one thread per numerical library; a worker exits when the driver dies."""
@@ -133,14 +145,10 @@ class LocalPool:
         self._pool = self._start()
 
     def _start(self) -> ProcessPoolExecutor:
-        with single_threaded_env():  # every worker is spawned now, inheriting the environment
-            pool = ProcessPoolExecutor(self.slots, mp_context=self._context, initializer=_exit_with_parent,
-                                       initargs=(os.getpid(),))
-            try:
-                wait([pool.submit(os.getpid) for _ in range(self.slots)])[0].pop().result()
-            except BrokenProcessPool:
-                raise WorkerStartError(f"the local pool's worker processes died at start-up: {_START_HINT}") from None
-        return pool
+        try:
+            return spawned_pool(self.slots, self._context)
+        except BrokenProcessPool:
+            raise WorkerStartError(f"the local pool's worker processes died at start-up: {_START_HINT}") from None
 
     def submit(self, fn: Callable[[Task], dict], task: Task, timeout: float | None) -> Future:
         try:

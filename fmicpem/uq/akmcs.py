@@ -39,6 +39,7 @@ import hashlib
 import json
 import os
 import warnings
+from concurrent.futures import Executor
 from dataclasses import asdict, dataclass, fields, is_dataclass, replace
 from pathlib import Path
 from typing import Callable
@@ -395,10 +396,13 @@ class AKMCS:
                 "seed": int(self.seed), "batch": k, "n_evaluations": len(Y),
                 "X and Y": hashlib.sha256(X.tobytes() + Y.tobytes()).hexdigest()[:16]}
 
-    def run(self, X: np.ndarray, Y: np.ndarray, evaluate: Evaluate, journal: AKMCSJournal | None = None) -> AKMCSResult:
-        """Enrich the evaluated design (X (n, d), Y (n,), thesis Step 1) through ``evaluate`` (called with
-        (K, d) arrays, returning (K,) values of phi) until convergence or the budget. ``journal``: steps
-        recorded there from the same inputs are replayed without fit or scan; new steps are recorded."""
+    def run(self, X: np.ndarray, Y: np.ndarray, evaluate: Evaluate, journal: AKMCSJournal | None = None,
+            executor: Executor | None = None) -> AKMCSResult:
+        """The AK-MCS result from the evaluated design (X (n, d), Y (n,), thesis Step 1), enriched through
+        ``evaluate`` (called with (K, d) arrays, returning (K,) values of phi) until convergence or the budget.
+        ``journal``: steps recorded there from the same inputs are replayed without fit or scan; new steps
+        are recorded. ``executor``: where each step's PC-Kriging fit runs its starts (see :meth:`PCK.fit`;
+        the same numbers as without, so it is no part of the journal's basis)."""
         check_independent(self.distribution)
         X, Y = _as_xy(X, Y)
         fitter = self.pck or PCK(self.distribution)
@@ -410,7 +414,8 @@ class AKMCS:
             basis = self._basis(X, Y, k)
             done = journal.replay(step, basis) if journal is not None and k > 0 else None
             if done is None:
-                model = replace(fitter, seed=child_seed(self.seed, 3, step)).fit(X, Y, start_scale=scale)
+                model = replace(fitter, seed=child_seed(self.seed, 3, step)).fit(X, Y, start_scale=scale,
+                                                                                 executor=executor)
                 entry, scan = self._assess(model, step, len(Y), chunks, streak)
                 if entry.streak >= self.stop_steps or k <= 0:
                     history.append(entry)

@@ -12,10 +12,15 @@ instead minimised the Kriging LOO error with a genetic algorithm (end of Sec. 2.
 Prediction (2.37, 2.38, with the universal-Kriging trend term, as OpenTURNS computes it) is done in numpy in
 chunks: OpenTURNS evaluates the Matern model through a generic Bessel function, which is slow and memory
 hungry on 1e6 points; the numpy predictor is tested against OpenTURNS.
+
+With an executor (:meth:`PCK.fit`), each BOBYQA start runs as a task of its own (e.g. on a study's idle worker
+processes) and the best is picked as ot.MultiStart picks it: bitwise the same fit as in one process.
 """
 
 from __future__ import annotations
 
+import pickle
+from concurrent.futures import Executor
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,6 +34,8 @@ from fmicpem.uq.pce import PCEResult, SparsePCE, _as_xy
 
 NU = 2.5
 _ELEMENTS_PER_CHUNK = 10_000_000
+#: What ot.MultiStart raises when every local search failed.
+NO_SUCCESS = "None of the local searches succeeded"
 
 
 def matern52(A: np.ndarray, B: np.ndarray, scale: np.ndarray) -> np.ndarray:
@@ -107,9 +114,11 @@ class PCK:
     seed: int = 0
 
     def fit(self, X: np.ndarray, Y: np.ndarray, pce_result: PCEResult | None = None,
-            start_scale: np.ndarray | None = None) -> PCKResult:
-        """Fit on X (n, d), Y (n,). ``pce_result``: a PCE already fitted on (X, Y) to take the trend from;
-        ``start_scale``: an extra starting point (e.g. the previous AK-MCS step's scales)."""
+            start_scale: np.ndarray | None = None, executor: Executor | None = None) -> PCKResult:
+        """The PC-Kriging fitted on X (n, d), Y (n,). ``pce_result``: a PCE already fitted on (X, Y) to take the
+        trend from; ``start_scale``: an extra starting point (e.g. the previous AK-MCS step's scales);
+        ``executor``: anything with ``concurrent.futures``' ``submit`` (e.g. a process pool) to run the starts
+        on, one task each (:func:`_best_of_starts`: bitwise the same result); None runs ot.MultiStart here."""
         X, Y = _as_xy(X, Y)
         pce = pce_result or (self.pce or SparsePCE(self.distribution)).fit(X, Y)
         width = X.max(axis=0) - X.min(axis=0)
@@ -119,15 +128,58 @@ class PCK:
         starts = np.exp(lo + lhs_unit(self.n_starts, X.shape[1], _rng(self.seed)) * (hi - lo))
         if start_scale is not None:
             starts = np.vstack([starts, np.clip(start_scale, np.exp(lo), np.exp(hi))])
-        reduced, T = pce.result.getReducedBasis(), pce.result.getTransformation()
-        trend = ot.Basis([ot.ComposedFunction(reduced[i], T) for i in range(reduced.getSize())])
-        fitter = ot.GaussianProcessFitter(X, Y.reshape(-1, 1), ot.MaternModel(list(width), [float(Y.std()) or 1.0], NU),
-                                          trend)
-        fitter.setOptimizationBounds(ot.Interval(list(np.exp(lo)), list(np.exp(hi))))
-        fitter.setOptimizationAlgorithm(ot.MultiStart(ot.NLopt("LN_BOBYQA"), starts))
-        fitter.run()
-        fitted = fitter.getResult()
+        problem = (X, Y, pce.result, np.exp(lo), np.exp(hi))
+        if executor is None:
+            fitted = _gp_fitter(*problem, starts).getResult()
+        else:
+            fitted = _best_of_starts(executor, pickle.dumps(problem), starts)
         regression = ot.GaussianProcessRegression(fitted)
         regression.run()
         return PCKResult(regression.getResult(), pce, X, Y, float(fitted.getOptimalLogLikelihood()), self.seed,
                          len(starts))
+
+
+def _gp_fitter(X: np.ndarray, Y: np.ndarray, chaos: ot.FunctionalChaosResult, lower: np.ndarray, upper: np.ndarray,
+               starts: np.ndarray) -> ot.GaussianProcessFitter:
+    """The (not yet run) GaussianProcessFitter of the PC-Kriging on X (n, d), Y (n,): trend the reduced basis of
+    ``chaos`` composed with its transformation, Matern 5/2 starting at the design's range, length scales
+    within [``lower``, ``upper``] (d,), ot.MultiStart of NLopt LN_BOBYQA from the rows of ``starts``."""
+    reduced, T = chaos.getReducedBasis(), chaos.getTransformation()
+    trend = ot.Basis([ot.ComposedFunction(reduced[i], T) for i in range(reduced.getSize())])
+    width = X.max(axis=0) - X.min(axis=0)
+    fitter = ot.GaussianProcessFitter(X, Y.reshape(-1, 1), ot.MaternModel(list(width), [float(Y.std()) or 1.0], NU),
+                                      trend)
+    fitter.setOptimizationBounds(ot.Interval(list(lower), list(upper)))
+    fitter.setOptimizationAlgorithm(ot.MultiStart(ot.NLopt("LN_BOBYQA"), starts))
+    return fitter
+
+
+def _fit_starts(problem: bytes, starts: np.ndarray) -> tuple[float, bytes] | None:
+    """One task of :func:`_best_of_starts`: the :func:`_gp_fitter` of the pickled (X, Y, chaos, lower, upper)
+    ``problem`` run from ``starts`` alone. Returns its optimal log-likelihood and its pickled
+    GaussianProcessFitterResult, or None if none of its local searches succeeded."""
+    fitter = _gp_fitter(*pickle.loads(problem), starts)
+    try:
+        fitted = fitter.getResult()
+    except RuntimeError as error:
+        if NO_SUCCESS not in str(error):
+            raise
+        return None
+    return float(fitted.getOptimalLogLikelihood()), pickle.dumps(fitted)
+
+
+def _best_of_starts(executor: Executor, problem: bytes, starts: np.ndarray) -> ot.GaussianProcessFitterResult:
+    """The GaussianProcessFitterResult that ot.MultiStart over ``starts`` gives, from one :func:`_fit_starts` task
+    per start on ``executor``. MultiStart keeps, over the starts in order, the first optimum strictly above
+    every earlier one (ties go to the earlier start; a start whose local search failed is skipped), and the
+    fitter takes its by-products (trend coefficients, amplitude) at that optimum, so the winning task's result
+    is the whole MultiStart's (unless another point had bitwise the same likelihood)."""
+    futures = [executor.submit(_fit_starts, problem, starts[i:i + 1]) for i in range(len(starts))]
+    best = None
+    for future in futures:
+        found = future.result()
+        if found is not None and (best is None or found[0] > best[0]):
+            best = found
+    if best is None:
+        raise RuntimeError(f"PCK: {NO_SUCCESS} (none of {len(starts)} starts)")
+    return pickle.loads(best[1])
