@@ -130,7 +130,9 @@ class PCK:
             starts = np.vstack([starts, np.clip(start_scale, np.exp(lo), np.exp(hi))])
         problem = (X, Y, pce.result, np.exp(lo), np.exp(hi))
         if executor is None:
-            fitted = _gp_fitter(*problem, starts).getResult()
+            fitter = _gp_fitter(*problem, starts)
+            fitter.run()
+            fitted = fitter.getResult()
         else:
             fitted = _best_of_starts(executor, pickle.dumps(problem), starts)
         regression = ot.GaussianProcessRegression(fitted)
@@ -160,11 +162,12 @@ def _fit_starts(problem: bytes, starts: np.ndarray) -> tuple[float, bytes] | Non
     GaussianProcessFitterResult, or None if none of its local searches succeeded."""
     fitter = _gp_fitter(*pickle.loads(problem), starts)
     try:
-        fitted = fitter.getResult()
+        fitter.run()
     except RuntimeError as error:
         if NO_SUCCESS not in str(error):
             raise
         return None
+    fitted = fitter.getResult()
     return float(fitted.getOptimalLogLikelihood()), pickle.dumps(fitted)
 
 
