@@ -1,8 +1,8 @@
 """Screening and calibration of candidates on several worker processes, on the executors studies run on.
 
-``"local"``: a local process pool (spawned, one BLAS thread each, as the study executors start theirs:
-:func:`fmicpem.execution.worker.single_threaded_env`) whose workers each receive one copy of the
-:class:`~.calibrate.Objective` at start-up. ``"dask-local"`` or a scheduler address: a Dask cluster
+``"local"``: a local process pool (:func:`fmicpem.execution.backends.spawned_pool`: spawned now, one BLAS
+thread each, ending with this process, as the study executors start theirs) whose workers each receive one
+copy of the :class:`~.calibrate.Objective` at start-up. ``"dask-local"`` or a scheduler address: a Dask cluster
 (:func:`fmicpem.execution.backends.dask_client`); the pickled objective is scattered to every worker once
 and unpickled there once. Either way a task carries only a candidate and the effects fixed so far. Each
 task is the same computation as in one process, so the results depend neither on the executor nor on the
@@ -16,16 +16,13 @@ a core from the workers (2 workers were then no faster than 1; with it, 1.4x on 
 from __future__ import annotations
 
 import hashlib
-import multiprocessing
 import pickle
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 
 from fmicpem.diagnosis.calibrate import Fit, Objective, calibrate, screen
 from fmicpem.diagnosis.candidates import Candidate
 from fmicpem.diagnosis.effects import Effects
-from fmicpem.execution.backends import close_dask, dask_client, is_dask, unknown_executor
-from fmicpem.execution.worker import single_threaded_env
+from fmicpem.execution.backends import close_dask, dask_client, is_dask, spawned_pool, unknown_executor
 
 _OBJECTIVE: Objective | None = None
 _DIGEST: str | None = None  # of the pickled objective a Dask worker holds
@@ -65,9 +62,7 @@ class Workers:
         self.objective, self._pool, self._dask = objective, None, None
         if executor == "local":
             if workers > 1:
-                with single_threaded_env():
-                    self._pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                                                     initializer=_start, initargs=(pickle.dumps(objective),))
+                self._pool = spawned_pool(workers, initializer=_start, initargs=(pickle.dumps(objective),))
         elif is_dask(executor):
             client, cluster = dask_client(executor, workers)
             blob = pickle.dumps(objective)

@@ -121,14 +121,23 @@ def _exit_with_parent(parent: int) -> None:
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
-def spawned_pool(workers: int, context: multiprocessing.context.BaseContext | None = None) -> ProcessPoolExecutor:
+def _start_worker(parent: int, initializer: Callable[..., None] | None, initargs: tuple) -> None:
+    """Pool-worker initializer of :func:`spawned_pool`: :func:`_exit_with_parent`, then the caller's own."""
+    _exit_with_parent(parent)
+    if initializer is not None:
+        initializer(*initargs)
+
+
+def spawned_pool(workers: int, context: multiprocessing.context.BaseContext | None = None,
+                 initializer: Callable[..., None] | None = None, initargs: tuple = ()) -> ProcessPoolExecutor:
     """A ``ProcessPoolExecutor`` of ``workers`` processes started now (``context``, default spawn) with one
     thread per numerical library (:func:`single_threaded_env`; a pool left to start its workers on demand
-    would start them outside it), each ending itself when this process dies. Raises ``BrokenProcessPool``
-    when they die at start-up."""
+    would start them outside it), each ending itself when this process dies and then running
+    ``initializer(*initargs)`` (a module-level function) if given. Raises ``BrokenProcessPool`` when they die
+    at start-up."""
     with single_threaded_env():
         pool = ProcessPoolExecutor(workers, mp_context=context or multiprocessing.get_context("spawn"),
-                                   initializer=_exit_with_parent, initargs=(os.getpid(),))
+                                   initializer=_start_worker, initargs=(os.getpid(), initializer, initargs))
         wait([pool.submit(os.getpid) for _ in range(workers)])[0].pop().result()
     return pool
 
