@@ -6,7 +6,9 @@ copy of the :class:`~.calibrate.Objective` at start-up. ``"dask-local"`` or a sc
 (:func:`fmicpem.execution.backends.dask_client`); the pickled objective is scattered to every worker once
 and unpickled there once. Either way a task carries only a candidate and the effects fixed so far. Each
 task is the same computation as in one process, so the results depend neither on the executor nor on the
-number of workers. With one local worker everything runs in the calling process.
+number of workers, provided the calling process too runs its numerical libraries single-threaded (the
+workers do: :data:`fmicpem.execution.worker.THREAD_ENV`; a multi-threaded BLAS sums in another order and
+changes the last digits). With one local worker everything runs in the calling process.
 
 Set ``OMP_NUM_THREADS=1`` before OpenTURNS is imported in a process that uses several workers (``fmicpem
 diagnose --workers N`` does): its OpenMP threads spin in the waiting process and, on a 2-core machine, took
