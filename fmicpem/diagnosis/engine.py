@@ -308,7 +308,7 @@ def _ambiguities(chosen: dict, close: list[dict], objective: Objective, fixed: E
             continue
         s2 = objective.residuals(fixed + other["fit"].effects) - base
         corr = float(signature @ s2 / (np.linalg.norm(signature) * np.linalg.norm(s2) + 1e-300))
-        same_held = abs(other["held_out"] - chosen["held_out"]) <= 0.02 * max(chosen["held_out"], 1e-12)
+        same_held = abs(other["held_out"] - chosen["held_out"]) <= HELD_OUT_TIE * max(chosen["held_out"], 1e-12)
         labels = [chosen["fit"].candidate.label, other["fit"].candidate.label]
         if corr > COLLINEAR or same_held:
             reason = (f"the excitation cannot separate them: their effects on the signals correlate at {corr:.6g}"
