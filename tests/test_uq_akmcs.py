@@ -9,6 +9,8 @@ import numpy as np
 import openturns as ot
 import pytest
 
+from fmicpem.execution.backends import open_backend
+from fmicpem.uq import pck as pck_module
 from fmicpem.uq.akmcs import AKMCS, AKMCSJournal, clopper_pearson, select_batch
 from fmicpem.uq.design import nested_lhs
 from fmicpem.uq.limit_state import LimitState
@@ -109,6 +111,25 @@ def test_budget_stop_and_seed_determinism():
     assert not a.converged and a.reason == "budget spent" and len(a.Y) == 16 + 8
     assert [h.n_added for h in a.history] == [5, 3, 0]
     assert same(a, b) and a.seed == 1
+
+
+@pytest.mark.parametrize("executor", ["local", "dask-local"])
+def test_scan_on_worker_processes_gives_bitwise_the_same_step(monkeypatch, executor):
+    """A step's Monte Carlo scan with its prediction blocks as tasks on the 2 worker processes of a study's
+    backend (a local pool, a Dask LocalCluster) gives bitwise the scan in this process: the same counts, P_f
+    and bounds, and the same kept candidates with their P_m. Small blocks (1000 points, 5 per chunk) and 6
+    chunks, more than SCAN_WINDOW, check the block order and the window."""
+    monkeypatch.setattr(pck_module, "_ELEMENTS_PER_CHUNK", 16_000)  # 16_000 / N = 1000 points per block
+    design = nested_lhs(DIST, 16, seed=0)
+    model = FITTER.fit(design.x, four_branch(design.x))
+    assert model.predictor.block_size == 1000
+    ak = AKMCS(DIST, LimitState(0.0), chunk_size=5000, n_mc_initial=30_000, keep=500, seed=1)
+    alone = ak._assess(model, 0, 16, ak._initial_chunks, 0)
+    with open_backend(executor, 2) as backend:
+        pooled = ak._assess(model, 0, 16, ak._initial_chunks, 0, backend.executor())
+    assert alone[0] == pooled[0] and alone[0].n_mc == 30_000 and alone[0].pf_upper > 0
+    for name in ("points", "pm", "in_margin"):
+        assert np.array_equal(getattr(alone[1], name), getattr(pooled[1], name)), name
 
 
 def test_batch_from_clusters_of_the_margin():

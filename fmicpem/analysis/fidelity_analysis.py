@@ -15,14 +15,12 @@ empty), ``summary.json``, ``surrogates.pkl`` (for ``fmicpem assess`` / ``bounds-
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import hashlib
 import json
 import pickle
 import time
-from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -34,7 +32,7 @@ from fmicpem.analysis.report import write_report
 from fmicpem.analysis.summary import summarise
 from fmicpem.analysis.values import indicator_values
 from fmicpem.execution import Store, make_tasks, record_series, run_batch
-from fmicpem.execution.backends import spawned_pool
+from fmicpem.execution.backends import Backend, open_backend
 from fmicpem.fidelity.indicators import PHI_MIN
 from fmicpem.study import Study
 from fmicpem.uq import (AKMCS, PCK, AKMCSJournal, FidelityBounds, LimitState, SparsePCE, nested_lhs, optimal_design,
@@ -64,9 +62,10 @@ class AnalysisResult:
 class FidelityAnalysis:
     """The analysis of the study file ``study_path`` into the folder ``out``.
 
-    executor: "local", "dask-local" or a Dask scheduler address; workers: processes (local/dask-local; with
-    "local" and more than one, Step 3's PC-Kriging fits run their starts on a pool of that many too, with the
-    same numbers; on Dask they run in this process);
+    executor: "local", "dask-local" or a Dask scheduler address, opened once for the whole analysis; workers:
+    processes (local/dask-local). With more than one worker, Step 3's PC-Kriging fits (one task per start)
+    and Monte Carlo scans (one task per prediction block) run on them between batches too, with bitwise the
+    same numbers as in this process;
     resume: continue a killed analysis in ``out``; budget: overrides the study's AK-MCS budget;
     stop_time: overrides the duration T [s] (quick looks); log: receives messages; progress: receives a
     :class:`fmicpem.execution.Progress` after every stored run.
@@ -82,6 +81,7 @@ class FidelityAnalysis:
     log: Log | None = None
     progress: Callable | None = None
     _X: np.ndarray = field(init=False, repr=False)
+    _backend: Backend = field(init=False, repr=False)
 
     def _say(self, text: str) -> None:
         if self.log is not None:
@@ -97,12 +97,16 @@ class FidelityAnalysis:
         self._X = np.vstack([self._X, X_new]) if first else np.asarray(X_new, float)
         tasks = make_tasks(self._X, self._identity(), study.settings.seed)  # the finished ones are skipped
         started = time.perf_counter()
-        rows = run_batch(task_fn, tasks, store, executor=self.executor, workers=self.workers,
+        rows = run_batch(task_fn, tasks, store, executor=self._backend, workers=self.workers,
                          timeout=study.analysis.timeout, resume=True, progress=self.progress)[first:]
         self._say(f"{len(rows)} runs in {time.perf_counter() - started:.1f} s")
         return rows
 
     def run(self) -> AnalysisResult:
+        with open_backend(self.executor, self.workers) as self._backend:
+            return self._run()
+
+    def _run(self) -> AnalysisResult:
         study = open_study(self.study_path, self.stop_time)
         settings = study.analysis
         self.out.mkdir(parents=True, exist_ok=True)
@@ -140,8 +144,8 @@ class FidelityAnalysis:
                        pck=PCK(distribution, pce=fitter), seed=study.settings.seed)
             y = Y[study.reliability_indicator]
             ok = np.isfinite(y)
-            with self._fit_pool() as pool:
-                result.akmcs = ak.run(design.x[ok], y[ok], evaluate, journal, executor=pool)
+            helpers = self._backend.executor() if self._backend.slots > 1 else None
+            result.akmcs = ak.run(design.x[ok], y[ok], evaluate, journal, executor=helpers)
             result.bounds = FidelityBounds(result.akmcs.pck, limit, study.nominal, quantile_ranges(distribution))
             if settings.design is not None:
                 self._say("optimal control-system design (Eq. 3.12)")
@@ -154,7 +158,7 @@ class FidelityAnalysis:
         self._say("time series of the best, median and worst runs")
         try:
             series = record_series(task_fn, make_tasks(self._X, self._identity(), study.settings.seed), store,
-                                   f"{study.reliability_indicator}.value", executor=self.executor,
+                                   f"{study.reliability_indicator}.value", executor=self._backend,
                                    workers=self.workers)
         except RuntimeError as error:  # a rerun that does not reproduce its stored run: say so, keep the rest
             self._say(f"warning: time series not kept: {error}")
@@ -167,20 +171,6 @@ class FidelityAnalysis:
         write_report(study, result, self.out)
         store.close()
         return result
-
-    @contextlib.contextmanager
-    def _fit_pool(self) -> Iterator[ProcessPoolExecutor | None]:
-        """Where Step 3's PC-Kriging fits run their starts: with the local executor and more than one worker,
-        a pool of ``workers`` processes (:func:`~fmicpem.execution.backends.spawned_pool`) open for the
-        block; else None, in this process (on Dask too)."""
-        if self.executor != "local" or self.workers < 2:
-            yield None
-            return
-        pool = spawned_pool(self.workers)
-        try:
-            yield pool
-        finally:
-            pool.shutdown(cancel_futures=True)
 
     def _check_code(self, store: Store) -> None:
         """Warn (one line) when stored runs were made by other code than the current ``store.code``."""

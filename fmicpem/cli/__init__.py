@@ -38,6 +38,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one command. Its numerical libraries run single-threaded unless the environment sets their thread
+    counts (the parallelism is in worker processes; the same seed then gives the same numbers whether a
+    computation runs here or on a worker)."""
+    from fmicpem.execution.worker import default_single_threaded
+
+    default_single_threaded()  # before the command modules import numpy
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)

@@ -18,7 +18,7 @@ import signal
 import threading
 import time
 from collections.abc import Callable, Iterator
-from concurrent.futures import Future, ProcessPoolExecutor, wait
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from multiprocessing.connection import Connection
 from typing import TYPE_CHECKING, Protocol
@@ -46,6 +46,7 @@ class Backend(Protocol):
     def submit(self, fn: Callable[[Task], dict], task: Task, timeout: float | None) -> Future: ...
     def lost(self, error: BaseException | None) -> bool: ...
     def recover(self, fn: Callable[[Task], dict], tasks: list[Task], timeout: float | None) -> list[dict]: ...
+    def executor(self) -> Executor: ...
     def close(self) -> None: ...
 
 
@@ -176,8 +177,23 @@ class LocalPool:
         self._pool = self._start()
         return rows
 
+    def executor(self) -> Executor:
+        """The workers as an executor of plain calls (``submit(fn, *args)``), e.g. for a surrogate fit between
+        batches; it follows the pool when a crash has replaced it."""
+        return _CurrentPool(self)
+
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+class _CurrentPool(Executor):
+    """:meth:`LocalPool.executor`: submits to the pool the LocalPool holds at the time of the call."""
+
+    def __init__(self, local: LocalPool) -> None:
+        self._local = local
+
+    def submit(self, fn: Callable, /, *args, **kwargs) -> Future:  # noqa: ANN002, ANN003
+        return self._local._pool.submit(fn, *args, **kwargs)
 
 
 class DaskCluster:
@@ -208,6 +224,10 @@ class DaskCluster:
     def recover(self, fn: Callable[[Task], dict], tasks: list[Task], timeout: float | None) -> list[dict]:
         return [failure(task, "crashed: its Dask worker process died under it on every attempt (KilledWorker)")
                 for task in tasks]
+
+    def executor(self) -> Executor:
+        """The cluster as an executor of plain calls (``submit(fn, *args)``)."""
+        return self._executor
 
     def close(self) -> None:
         close_dask(self._client, self._cluster)
@@ -252,8 +272,12 @@ def is_dask(executor: str) -> bool:
 
 
 @contextlib.contextmanager
-def open_backend(executor: str, workers: int) -> Iterator[Backend]:
-    """``"local"`` (process pool), ``"dask-local"`` (Dask LocalCluster) or a Dask scheduler address."""
+def open_backend(executor: str | Backend, workers: int) -> Iterator[Backend]:
+    """``"local"`` (process pool), ``"dask-local"`` (Dask LocalCluster) or a Dask scheduler address, closed
+    at the end; a backend already open (``executor`` not a string) is used as it is and left open."""
+    if not isinstance(executor, str):
+        yield executor
+        return
     if workers < 1:
         raise ValueError(f"workers must be at least 1, not {workers}")
     if executor == "local":

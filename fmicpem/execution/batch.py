@@ -59,7 +59,7 @@ def _todo(store: Store, tasks: list[Task], resume: bool) -> list[Task]:
     return [task for task in tasks if task.key not in done]
 
 
-def run_batch(task: TaskFunction, tasks: list[Task], store: Store, *, executor: str = "local",
+def run_batch(task: TaskFunction, tasks: list[Task], store: Store, *, executor: str | Backend = "local",
               workers: int = 2, timeout: float | None = None, resume: bool = False,
               progress: Callable[[Progress], None] | None = None) -> list[dict]:
     """Run ``task(t)`` for every ``t`` in ``tasks`` in parallel; return the stored rows in ``tasks`` order.
@@ -70,7 +70,9 @@ def run_batch(task: TaskFunction, tasks: list[Task], store: Store, *, executor: 
     "reason", "iterations" (a JSON-able summary) and "series" (a DataFrame, kept as a file labelled with the
     status: return it for the runs worth looking at, e.g. unstable ones).
     executor: "local" (process pool of ``workers`` processes), "dask-local" (Dask LocalCluster of ``workers``
-    processes) or a Dask scheduler address ("tcp://host:port", all its worker threads are used).
+    processes) or a Dask scheduler address ("tcp://host:port", all its worker threads are used); or a backend
+    already open (:func:`fmicpem.execution.backends.open_backend`; ``workers`` is then its own), which stays
+    open, so batches in a row share one pool instead of starting one each (seconds per batch).
     timeout: seconds a run may take before it is recorded as failed. Each run's row is committed as soon as
     it ends; a run that raises, times out or kills its worker process is recorded as "failed" with its
     reason, and the batch goes on. resume: skip the runs already in ``store`` (without it a non-empty store
@@ -89,7 +91,7 @@ def run_batch(task: TaskFunction, tasks: list[Task], store: Store, *, executor: 
 
 
 def record_series(task: TaskFunction, tasks: list[Task], store: Store, indicator: str, *,
-                  higher_is_better: bool = True, executor: str = "local", workers: int = 2,
+                  higher_is_better: bool = True, executor: str | Backend = "local", workers: int = 2,
                   timeout: float | None = None) -> dict[str, Path]:
     """Keep the time series of the best, median and worst stored "ok" runs by ``indicator``.
 

@@ -33,6 +33,15 @@ RESULT_KEYS = {"indicators", "status", "reason", "iterations", "series"}
 STATUSES = ("ok", "unstable", "failed")
 
 
+def default_single_threaded() -> None:
+    """Set each variable of :data:`THREAD_ENV` the environment does not set: this process's numerical libraries
+    then run single-threaded like the workers, so a computation here and the same one on a worker give
+    bitwise the same numbers (a multi-threaded BLAS sums in another order). Call it before numpy is imported
+    (this module does not import it)."""
+    for name, value in THREAD_ENV.items():
+        os.environ.setdefault(name, value)
+
+
 @contextlib.contextmanager
 def single_threaded_env() -> Iterator[None]:
     """Set :data:`THREAD_ENV` in ``os.environ`` while worker processes are started (they inherit it)."""

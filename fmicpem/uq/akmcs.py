@@ -38,6 +38,8 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import pickle
+from collections import deque
 import warnings
 from concurrent.futures import Executor
 from dataclasses import asdict, dataclass, fields, is_dataclass, replace
@@ -58,6 +60,8 @@ from fmicpem.uq.pce import _as_xy
 from fmicpem.uq.pck import PCK, PCKResult
 
 Evaluate = Callable[[np.ndarray], np.ndarray]
+#: Population chunks whose prediction blocks are on an executor at once (a chunk's points wait in memory).
+SCAN_WINDOW = 4
 
 
 def clopper_pearson(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
@@ -220,6 +224,11 @@ class _Scan:
         return float(np.sqrt((self.n - self.fail) / (self.n * self.fail))) if self.fail else np.inf
 
 
+def _predict_block(predictor: bytes, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One scan task: the pickled :class:`~fmicpem.uq.pck.KrigingPredictor`'s mean and std at X (n, d)."""
+    return pickle.loads(predictor).block(X)
+
+
 def describe(value: object) -> object:
     """A JSON-able description of ``value`` with exact floats: dataclasses field by field, OpenTURNS
     distributions by their marginals' class names and parameters, anything else by its repr."""
@@ -346,19 +355,40 @@ class AKMCS:
         finally:
             ot.RandomGenerator.SetState(state)
 
-    def _scan(self, model: PCKResult, chunks: range, scan: _Scan) -> _Scan:
+    def _scan(self, model: PCKResult, chunks: range, scan: _Scan, executor: Executor | None) -> _Scan:
+        """``scan`` with the population chunks ``chunks`` added in order. With an ``executor``, each chunk's
+        prediction blocks (those of :meth:`PCKResult.predict`, so bitwise the same numbers) are tasks on it,
+        at most SCAN_WINDOW chunks in flight (memory stays bounded)."""
         k = norm.ppf(1 - self.delta / 2)
+        if executor is None:
+            for c in chunks:
+                Xc = self._population(c)
+                scan.add(Xc, *model.predict(Xc), k, self.limit_state)
+            return scan
+        predictor, size = pickle.dumps(model.predictor), model.predictor.block_size
+        pending: deque = deque()
+
+        def add_oldest() -> None:
+            Xc, blocks = pending.popleft()
+            parts = [block.result() for block in blocks]
+            scan.add(Xc, np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]), k,
+                     self.limit_state)
+
         for c in chunks:
             Xc = self._population(c)
-            mean, sd = model.predict(Xc)
-            scan.add(Xc, mean, sd, k, self.limit_state)
+            pending.append((Xc, [executor.submit(_predict_block, predictor, Xc[i:i + size])
+                                 for i in range(0, len(Xc), size)]))
+            if len(pending) == SCAN_WINDOW:
+                add_oldest()
+        while pending:
+            add_oldest()
         return scan
 
-    def _estimate(self, model: PCKResult, chunks: int) -> tuple[_Scan, int, bool]:
+    def _estimate(self, model: PCKResult, chunks: int, executor: Executor | None) -> tuple[_Scan, int, bool]:
         """Scan ``chunks`` population chunks; grow the population while the bounds criterion holds with the
         CoV above target, or while P_f^+ = 0. Returns the scan, the chunks used and whether the bounds
         criterion holds (never with P_f^+ = 0)."""
-        scan = self._scan(model, range(chunks), _Scan(self.keep, self.distribution.getDimension()))
+        scan = self._scan(model, range(chunks), _Scan(self.keep, self.distribution.getDimension()), executor)
         while True:
             pf, lower, upper = scan.pf
             bounds_ok = upper > 0 and upper - lower <= self.tolerance * pf
@@ -366,13 +396,13 @@ class AKMCS:
                 return scan, chunks, bounds_ok
             wanted = self._chunks_for(pf) if pf > 0 else 10 * chunks
             grown = min(self._max_chunks, max(chunks + 1, wanted))
-            scan, chunks = self._scan(model, range(chunks, grown), scan), grown
+            scan, chunks = self._scan(model, range(chunks, grown), scan, executor), grown
 
     def _assess(self, model: PCKResult, step: int, n_evaluations: int, chunks: int,
-                streak: int) -> tuple[AKMCSStep, _Scan]:
+                streak: int, executor: Executor | None = None) -> tuple[AKMCSStep, _Scan]:
         """Step ``step``'s estimate from ``model`` on a population starting at ``chunks`` chunks, after
-        ``streak`` consecutive steps meeting the stop rule."""
-        scan, chunks, bounds_ok = self._estimate(model, chunks)
+        ``streak`` consecutive steps meeting the stop rule (scanned on ``executor`` if given)."""
+        scan, chunks, bounds_ok = self._estimate(model, chunks, executor)
         streak = streak + 1 if bounds_ok and (scan.cov <= self.cov_target or chunks >= self._max_chunks) else 0
         pf, lower, upper = scan.pf
         ci = (clopper_pearson(scan.lower, scan.n, self.confidence)[0],
@@ -401,8 +431,8 @@ class AKMCS:
         """The AK-MCS result from the evaluated design (X (n, d), Y (n,), thesis Step 1), enriched through
         ``evaluate`` (called with (K, d) arrays, returning (K,) values of phi) until convergence or the budget.
         ``journal``: steps recorded there from the same inputs are replayed without fit or scan; new steps
-        are recorded. ``executor``: where each step's PC-Kriging fit runs its starts (see :meth:`PCK.fit`;
-        the same numbers as without, so it is no part of the journal's basis)."""
+        are recorded. ``executor``: where each step's PC-Kriging fit runs its starts (see :meth:`PCK.fit`) and
+        its scan its prediction blocks (the same numbers as without, so it is no part of the journal's basis)."""
         check_independent(self.distribution)
         X, Y = _as_xy(X, Y)
         fitter = self.pck or PCK(self.distribution)
@@ -416,7 +446,7 @@ class AKMCS:
             if done is None:
                 model = replace(fitter, seed=child_seed(self.seed, 3, step)).fit(X, Y, start_scale=scale,
                                                                                  executor=executor)
-                entry, scan = self._assess(model, step, len(Y), chunks, streak)
+                entry, scan = self._assess(model, step, len(Y), chunks, streak, executor)
                 if entry.streak >= self.stop_steps or k <= 0:
                     history.append(entry)
                     break

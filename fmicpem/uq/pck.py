@@ -20,6 +20,7 @@ processes) and the best is picked as ot.MultiStart picks it: bitwise the same fi
 from __future__ import annotations
 
 import pickle
+from collections.abc import Callable
 from concurrent.futures import Executor
 from dataclasses import dataclass
 
@@ -52,10 +53,47 @@ def matern52(A: np.ndarray, B: np.ndarray, scale: np.ndarray) -> np.ndarray:
     return r
 
 
+class KrigingPredictor:
+    """What the PC-Kriging prediction (2.37, 2.38) needs, in numpy and the trend basis only (cheap to pickle,
+    e.g. to a worker): training points X (N, d) with the Matern 5/2 ``scale`` (d,) and ``amplitude`` sigma,
+    trend ``basis`` and coefficients ``beta``, and the factors of the covariance matrix K they came from."""
+
+    def __init__(self, basis: Callable[[np.ndarray], np.ndarray], X: np.ndarray, Y: np.ndarray, scale: np.ndarray,
+                 amplitude: float, nugget: float, beta: np.ndarray):
+        self.basis, self.X, self.scale, self.amplitude, self.beta = basis, X, scale, amplitude, beta
+        s2 = amplitude ** 2
+        L = np.linalg.cholesky(s2 * (matern52(X, X, scale) + nugget * np.eye(len(X))))
+        F = basis(X)
+        self._alpha = sla.cho_solve((L, True), Y - F @ beta)
+        linv = sla.solve_triangular(L, np.eye(len(X)), lower=True)
+        self._linv_t = np.ascontiguousarray(linv.T)
+        li_f = linv @ F
+        self._kinv_f = linv.T @ li_f  # K^-1 F
+        lg = np.linalg.cholesky(li_f.T @ li_f)  # F^T K^-1 F = Lg Lg^T
+        self._lginv_t = np.ascontiguousarray(sla.solve_triangular(lg, np.eye(len(lg)), lower=True).T)
+
+    @property
+    def block_size(self) -> int:
+        """Points predicted at once by default: about 1e7 / N (the N-column matrices stay near 80 MB)."""
+        return max(1000, _ELEMENTS_PER_CHUNK // len(self.X))
+
+    def block(self, Xc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and standard deviation at the points Xc (n, d), all at once."""
+        s2 = self.amplitude ** 2
+        Fx = self.basis(Xc)
+        k = s2 * matern52(Xc, self.X, self.scale)
+        mean = Fx @ self.beta + k @ self._alpha
+        V = k @ self._linv_t  # simple-Kriging part: s2 - |L^-1 k|^2
+        w = (k @ self._kinv_f - Fx) @ self._lginv_t  # trend part: u^T (F^T K^-1 F)^-1 u
+        var = s2 - np.einsum("ij,ij->i", V, V) + np.einsum("ij,ij->i", w, w)
+        return mean, np.sqrt(np.maximum(var, 0.0))
+
+
 class PCKResult:
     """A fitted PC-Kriging model: ``gp`` the OpenTURNS GaussianProcessRegressionResult, ``pce`` the PCE
     whose basis is the trend, ``scale`` (d,) length scales, ``amplitude`` sigma, ``beta`` trend coefficients,
-    ``log_likelihood`` the optimum, ``seed`` of the starting points; :meth:`predict` gives mean and std."""
+    ``log_likelihood`` the optimum, ``seed`` of the starting points; :meth:`predict` gives mean and std
+    (through ``predictor``, a :class:`KrigingPredictor`)."""
 
     def __init__(self, gp: ot.GaussianProcessRegressionResult, pce: PCEResult, X: np.ndarray, Y: np.ndarray,
                  log_likelihood: float, seed: int, n_starts: int):
@@ -66,33 +104,14 @@ class PCKResult:
         self.nugget = float(cov.getNuggetFactor())
         self.beta = np.asarray(gp.getTrendCoefficients()).ravel()
         self.log_likelihood, self.seed, self.n_starts = log_likelihood, seed, n_starts
-        s2 = self.amplitude ** 2
-        L = np.linalg.cholesky(s2 * (matern52(X, X, self.scale) + self.nugget * np.eye(len(X))))
-        F = pce.basis(X)
-        self._alpha = sla.cho_solve((L, True), Y - F @ self.beta)
-        linv = sla.solve_triangular(L, np.eye(len(X)), lower=True)
-        self._linv_t = np.ascontiguousarray(linv.T)
-        li_f = linv @ F
-        self._kinv_f = linv.T @ li_f  # K^-1 F
-        lg = np.linalg.cholesky(li_f.T @ li_f)  # F^T K^-1 F = Lg Lg^T
-        self._lginv_t = np.ascontiguousarray(sla.solve_triangular(lg, np.eye(len(lg)), lower=True).T)
-
-    def _predict_chunk(self, Xc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        s2 = self.amplitude ** 2
-        Fx = self.pce.basis(Xc)
-        k = s2 * matern52(Xc, self.X, self.scale)
-        mean = Fx @ self.beta + k @ self._alpha
-        V = k @ self._linv_t  # simple-Kriging part: s2 - |L^-1 k|^2
-        w = (k @ self._kinv_f - Fx) @ self._lginv_t  # trend part: u^T (F^T K^-1 F)^-1 u
-        var = s2 - np.einsum("ij,ij->i", V, V) + np.einsum("ij,ij->i", w, w)
-        return mean, np.sqrt(np.maximum(var, 0.0))
+        self.predictor = KrigingPredictor(pce.basis, X, Y, self.scale, self.amplitude, self.nugget, self.beta)
 
     def predict(self, X: np.ndarray, chunk_size: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Kriging mean (2.37) and standard deviation (2.38 with the trend-estimation term) at X (n, d),
-        in chunks of ``chunk_size`` points (default: about 1e7 / N points, N the training size)."""
+        in blocks of ``chunk_size`` points (default: ``predictor.block_size``)."""
         X = np.atleast_2d(np.asarray(X, dtype=float))
-        chunk = chunk_size or max(1000, _ELEMENTS_PER_CHUNK // len(self.X))
-        parts = [self._predict_chunk(X[i:i + chunk]) for i in range(0, len(X), chunk)]
+        chunk = chunk_size or self.predictor.block_size
+        parts = [self.predictor.block(X[i:i + chunk]) for i in range(0, len(X), chunk)]
         if not parts:
             return np.empty(0), np.empty(0)
         return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
