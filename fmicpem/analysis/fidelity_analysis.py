@@ -103,12 +103,7 @@ class FidelityAnalysis:
         return rows
 
     def run(self) -> AnalysisResult:
-        with open_backend(self.executor, self.workers) as self._backend:
-            return self._run()
-
-    def _run(self) -> AnalysisResult:
         study = open_study(self.study_path, self.stop_time)
-        settings = study.analysis
         self.out.mkdir(parents=True, exist_ok=True)
         store = Store(self.out, code=code_fingerprint(study.system))
         if store.done() and not self.resume:
@@ -120,6 +115,12 @@ class FidelityAnalysis:
         reference = prepare_reference(study, self.out)
         task_fn = functools.partial(run_task, study_path=str(Path(self.study_path).resolve()),
                                     stop_time=self.stop_time, reference=str(reference))
+        with open_backend(self.executor, self.workers) as self._backend:  # one pool for every batch and fit
+            return self._analyse(study, store, journal, task_fn)
+
+    def _analyse(self, study: Study, store: Store, journal: AKMCSJournal, task_fn) -> AnalysisResult:  # noqa: ANN001
+        """Steps 1-3, the kept series, the surrogates, summary and report, on the open ``_backend``."""
+        settings = study.analysis
         distribution = study.distribution()
         design = nested_lhs(distribution, settings.initial_size, settings.doublings, seed=study.settings.seed)
         self._X = np.empty((0, len(study.theta)))
