@@ -39,8 +39,8 @@ import hashlib
 import json
 import os
 import pickle
-from collections import deque
 import warnings
+from collections import deque
 from concurrent.futures import Executor
 from dataclasses import asdict, dataclass, fields, is_dataclass, replace
 from pathlib import Path
@@ -57,7 +57,7 @@ from fmicpem.uq._rng import child_seed, rng as _rng
 from fmicpem.uq.design import check_independent
 from fmicpem.uq.limit_state import LimitState
 from fmicpem.uq.pce import _as_xy
-from fmicpem.uq.pck import PCK, PCKResult
+from fmicpem.uq.pck import PCK, PCKResult, joined
 
 Evaluate = Callable[[np.ndarray], np.ndarray]
 #: Population chunks whose prediction blocks are on an executor at once (a chunk's points wait in memory).
@@ -370,9 +370,7 @@ class AKMCS:
 
         def add_oldest() -> None:
             Xc, blocks = pending.popleft()
-            parts = [block.result() for block in blocks]
-            scan.add(Xc, np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]), k,
-                     self.limit_state)
+            scan.add(Xc, *joined([block.result() for block in blocks]), k, self.limit_state)
 
         for c in chunks:
             Xc = self._population(c)

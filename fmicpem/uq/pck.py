@@ -111,10 +111,14 @@ class PCKResult:
         in blocks of ``chunk_size`` points (default: ``predictor.block_size``)."""
         X = np.atleast_2d(np.asarray(X, dtype=float))
         chunk = chunk_size or self.predictor.block_size
-        parts = [self.predictor.block(X[i:i + chunk]) for i in range(0, len(X), chunk)]
-        if not parts:
-            return np.empty(0), np.empty(0)
-        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+        return joined([self.predictor.block(X[i:i + chunk]) for i in range(0, len(X), chunk)])
+
+
+def joined(parts: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """The (mean, std) of consecutive prediction blocks, concatenated (empty arrays for no block)."""
+    if not parts:
+        return np.empty(0), np.empty(0)
+    return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
 
 
 @dataclass
