@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -37,9 +36,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if (args.workers > 1 or args.dask) and "openturns" not in sys.modules:
-        # OpenTURNS' OpenMP threads spin in this waiting process and take a core from the workers
-        os.environ.setdefault("OMP_NUM_THREADS", "1")
     from fmicpem.diagnosis.engine import diagnose
     from fmicpem.fmu import build_all
 

@@ -10,8 +10,8 @@ number of workers, provided the calling process too runs its numerical libraries
 workers do: :data:`fmicpem.execution.worker.THREAD_ENV`; a multi-threaded BLAS sums in another order and
 changes the last digits). With one local worker everything runs in the calling process.
 
-Set ``OMP_NUM_THREADS=1`` before OpenTURNS is imported in a process that uses several workers (``fmicpem
-diagnose --workers N`` does): its OpenMP threads spin in the waiting process and, on a 2-core machine, took
+Set ``OMP_NUM_THREADS=1`` before OpenTURNS is imported in a process that uses several workers (every ``fmicpem``
+command does, :func:`fmicpem.cli.main`): its OpenMP threads spin in the waiting process and, on a 2-core machine, took
 a core from the workers (2 workers were then no faster than 1; with it, 1.4x on one screening round).
 """
 
