@@ -8,12 +8,13 @@ from __future__ import annotations
 import dataclasses
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 from fmicpem.diagnosis.calibrate import Fit, Objective, calibrate
 from fmicpem.diagnosis.candidates import library
 from fmicpem.diagnosis.effects import Effects
-from fmicpem.diagnosis.engine import Diagnosis, _HeldOut, _lengths
+from fmicpem.diagnosis.engine import Diagnosis, _ClosedLoopGap, _HeldOut, _lengths
 from fmicpem.diagnosis.events import drift_fits
 from fmicpem.diagnosis.records import read_record
 from fmicpem.diagnosis.replay import Replayer, error_scales
@@ -109,6 +110,34 @@ def test_two_genuine_effects_are_both_kept(setting):
     assert rows[0]["delta_bic"] <= rows[1]["delta_bic"] < -10
 
 
+def test_a_candidate_that_raises_the_closed_loop_gap_is_refused(setting):
+    """Candidates are fitted on the cut replay; the chosen one must also lower the closed-loop gap (the
+    active-truncation quantisation case chose a filter on an output whose cut replay wanders, and its
+    closed-loop gap came out 115 times larger). On the actuator-delay record: a made-up candidate with the
+    best cut-replay statistics that doubles a logged output is refused with both gaps, one whose closed-loop
+    run fails is refused with the error, and the fitted true delay, which lowers the closed-loop gap, is
+    chosen."""
+    objective, _ = setting("actuator_delay")
+    rep, record = objective.replayer, objective.record
+    closed = _ClosedLoopGap(rep, record, None)
+    gap0 = closed.of(rep.closed_loop(record))
+    delay = _fit("delay", "chain:actuator", objective)
+    doubled = dataclasses.replace(delay, x=np.array([2.0]), candidate=dataclasses.replace(
+        delay.candidate, kind="gain", location=f"output:{rep.compared[0]}", names=("factor",)))
+    failing = dataclasses.replace(delay, x=np.array([-1.0]))  # a negative delay: the run cannot start
+    rows = [dict(_row(-1000.0, 0.1), fit=doubled), dict(_row(-900.0, 0.1), fit=failing),
+            dict(_row(-50.0, 0.5), fit=delay)]
+    refused, messages = [], []
+    chosen, close, gap = closed.confirm(rows, Effects(), gap0, refused, messages.append)
+    assert chosen is rows[2] and close == [rows[2]] and gap < 0.5 * gap0
+    assert [r["label"] for r in refused] == [f"gain at output:{rep.compared[0]}", "delay at chain:actuator"]
+    assert refused[0]["gap_before"] == gap0 and refused[0]["gap_after"] > gap0
+    assert "raises the closed-loop gap" in refused[0]["reason"]
+    assert refused[1]["gap_after"] is None and "closed-loop run fails" in refused[1]["reason"]
+    assert len(messages) == 2
+    assert closed.confirm(rows[:2], Effects(), gap0, [], messages.append)[0] is None
+
+
 def test_the_report_shows_the_forward_selection_and_why_an_effect_was_pruned(tmp_path):
     summary = {"verdict": "v", "significant": True, "forward": ["bias at chain:sensor", "drift at chain:sensor"],
                "pruned": [{"label": "bias at chain:sensor", "reason": "the set without it is preferred"}],
@@ -117,3 +146,6 @@ def test_the_report_shows_the_forward_selection_and_why_an_effect_was_pruned(tmp
     assert "Forward selection: bias at chain:sensor + drift at chain:sensor" in page
     assert "<li>bias at chain:sensor: the set without it is preferred</li>" in page
     assert "Forward selection" not in write_report(dict(summary, pruned=[]), {}, tmp_path / "s.html").read_text()
+    refused = [{"label": "gain at output:x", "reason": "it raises the closed-loop gap from 0.1 to 0.2"}]
+    page = write_report(dict(summary, refused=refused), {}, tmp_path / "t.html").read_text()
+    assert "<li>gain at output:x: it raises the closed-loop gap from 0.1 to 0.2</li>" in page

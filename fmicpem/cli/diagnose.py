@@ -55,6 +55,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"  {c['effect']} at {c['location']}: {values} (delta BIC {c['delta_bic']:.1f})")
     for p in summary.get("pruned", []):
         print(f"  pruned: {p['label']}: {p['reason']}")
+    for r in summary.get("refused", []):
+        print(f"  refused: {r['label']}: {r['reason']}")
     for a in summary["ambiguous"]:
         print(f"  ambiguous: {' / '.join(a['candidates'])}: {a['reason']}")
     if args.out is not None:

@@ -16,12 +16,18 @@ Decision rules (all stated in the report):
   within ``HELD_OUT_TIE``, the one with fewer parameters is kept, then the lower BIC); they are
   reported as ambiguous, and as not separable by this excitation when their effects on the signals are
   nearly collinear (correlation above ``COLLINEAR``) or their held-out errors agree within 2 %;
+- the candidates are calibrated on the cut replay (:mod:`.replay`), which can be far from the test where an
+  FMU replayed open loop wanders from its logs; so the chosen candidate must also lower the closed-loop gap
+  (mean gamma^2 of the compared signals, on the calibration samples) of the model with the effects selected
+  so far. One that raises it, or whose closed-loop run fails, is refused (``refused`` in the summary, with
+  both gaps) and the choice is made again among the other significant candidates;
 - effects are added one at a time (each on top of those already selected) until no candidate is
   significant or ``MAX_EFFECTS`` are selected; nothing significant gives the verdict "no significant gap";
 - then backward elimination (:mod:`.stepwise`): each selected effect is re-fitted on top of the others
   re-calibrated without it, and dropped when the close-call rule above prefers the set without it (e.g. a
   constant bias found before a drift, whose realisation follows any offset); the survivors are reported
-  ranked by their own contribution, the pruned effects with the reason.
+  ranked by their own contribution, the pruned effects with the reason. If the survivors' closed-loop gap
+  is not below the model's, the forward selection is kept unpruned (each of its steps lowered that gap).
 """
 
 from __future__ import annotations
@@ -113,19 +119,24 @@ class Diagnosis:
         self._cut_base = objective.base
         held = [_HeldOut(rep, v, sc, None) for v in self.validation] or [_HeldOut(rep, record, sc, held_mask,
                                                                                     objective.base)]
+        closed = _ClosedLoopGap(rep, record, cal_mask)
+        gap_now = closed.of(before[record.key])
+        refused: list[dict] = []
         lib = library(rep, record)
         self.progress(f"screening {len(lib.candidates)} candidate effects")
         selected: list[Fit] = []
         rounds: list[list[dict]] = []
         first_fits: list[Fit] = []
         ambiguous: list[dict] = []
+        forward_rows: list[dict] = []  # each selected effect's row on top of those selected before it
         fixed = Effects()
         rss_now = objective.rss(fixed)
         held_now = held_start = sum(h.rss(fixed) for h in held)
         lengths = _lengths(record, rep.compared, cal_mask)
         with Workers(objective, self.workers, self.executor) as workers:
             while len(selected) < MAX_EFFECTS:
-                taken = {(f.candidate.kind, f.candidate.location) for f in selected}
+                taken = {(f.candidate.kind, f.candidate.location) for f in selected} | {
+                    (r["effect"], r["location"]) for r in refused}
                 pool = [c for c in lib.candidates if (c.kind, c.location) not in taken]
                 costs = workers.screen(pool, fixed, rss_now)
                 screened = sorted(((cost, i, c) for i, (cost, c) in enumerate(zip(costs, pool))), key=lambda x: x[:2])
@@ -152,18 +163,20 @@ class Diagnosis:
                     return r["delta_bic"] < -BIC_MARGIN and r["held_out"] < 1 - HELD_OUT_GAIN * held_start / held_now
 
                 significant = [r for r in rows if is_significant(r)]
-                if not significant and "drift" in self.setup.kinds:  # a drift only for what nothing else explains
+                chosen, close, gap = closed.confirm(significant, fixed, gap_now, refused, self.progress)
+                if chosen is None and "drift" in self.setup.kinds:  # a drift only for what nothing else explains
                     drifts = [self._row(f, held, rss_now, held_now, n_eff)
                               for f in drift_fits(objective, fixed, [p for p, _ in places(rep)])]
                     rows += drifts
                     rows.sort(key=lambda r: r["delta_bic"])
-                    significant = [r for r in drifts if is_significant(r)]
-                if not significant:
+                    chosen, close, gap = closed.confirm([r for r in drifts if is_significant(r)], fixed, gap_now,
+                                                        refused, self.progress)
+                if chosen is None:
                     break
-                close = close_to_best(significant)
-                chosen = choose(close)
+                gap_now = gap
                 ambiguous += _ambiguities(chosen, close, objective, fixed)
                 selected.append(chosen["fit"])
+                forward_rows.append(chosen)
                 fixed = fixed + chosen["fit"].effects
                 for h in held:
                     h.fixed = h.with_fit(chosen["fit"])
@@ -176,13 +189,20 @@ class Diagnosis:
         chosen_rows, pruned = [], []
         if selected:
             self.progress(f"backward elimination of {' + '.join(forward)}")
-            selected, chosen_rows, pruned = Backward(objective, held, self._row, lengths).run(selected)
+            forward_fits, forward_fixed = list(selected), fixed
+            backward = Backward(objective, held, self._row, lengths)
+            selected, chosen_rows, pruned = backward.run(selected)
             fixed = sum((f.effects for f in selected), Effects())
+            if pruned and closed.of(rep.closed_loop(record, fixed)) >= closed.of(before[record.key]):
+                self.progress("the pruned set does not lower the closed-loop gap: the forward selection is kept")
+                selected, fixed, pruned, chosen_rows = forward_fits, forward_fixed, [], forward_rows
+                backward.realise_held(selected)
         self.progress("replaying the model with the selected effects")
         realised = {record.key: fixed} | ({h.record.key: h.fixed for h in held} if self.validation else {})
         after = {r.key: rep.closed_loop(r, realised[r.key]) for r in [record, *self.validation]} if selected else {}
         predictions = {(k, "before"): v for k, v in before.items()} | {(k, "after"): v for k, v in after.items()}
-        summary = self._summary(lib, rounds, chosen_rows, ambiguous, predictions, channel_gaps, held_mask)
+        summary = self._summary(lib, rounds, chosen_rows, ambiguous, refused, predictions, channel_gaps,
+                                held_mask)
         summary["forward"], summary["pruned"] = forward, pruned
         summary["timings"] = {"total_s": time.perf_counter() - started, "evaluations": objective.evaluations}
         return DiagnosisResult(summary, selected, first_fits, predictions, [record, *self.validation], self.setup,
@@ -200,8 +220,9 @@ class Diagnosis:
 
     # ----- summary -----
     def _summary(self, lib: Library, rounds: list[list[dict]], chosen_rows: list[dict], ambiguous: list[dict],
-                 predictions: dict, channel_gaps, held_mask: np.ndarray | None) -> dict:
-        """The JSON-able summary; ``chosen_rows``: the selected effects' contribution rows, best first."""
+                 refused: list[dict], predictions: dict, channel_gaps, held_mask: np.ndarray | None) -> dict:
+        """The JSON-able summary; ``chosen_rows``: the selected effects' contribution rows, best first;
+        ``refused``: the candidates the closed-loop check refused (:meth:`_ClosedLoopGap.confirm`)."""
         rep, record = self.replayer, self.record
         records = [record, *self.validation]
 
@@ -211,9 +232,6 @@ class Diagnosis:
             return channel_gaps(r.time[keep], {s: r.signals[s][keep] for s in rep.compared},
                                 {s: p[s][keep] for s in rep.compared})
 
-        def total(g: dict) -> float:
-            return float(np.mean([v["gamma2"] for v in g.values()]))
-
         gap_before = gaps(record, "before")
         candidates = [_candidate_row(row, rank) for rank, row in enumerate(rounds[0], start=1)] if rounds else []
         chosen = [_candidate_row(row, i + 1) for i, row in enumerate(chosen_rows)]
@@ -222,27 +240,31 @@ class Diagnosis:
             "study": str(self.study.path), "measured": str(record.path),
             "validate": [v.key for v in self.validation],
             "inputs": rep.inputs, "compared": rep.compared, "notes": [n for r in records for n in r.notes],
-            "gap_before": gap_before, "gap_before_total": total(gap_before),
+            "gap_before": gap_before, "gap_before_total": _total(gap_before),
             "gap_before_validation": {v.key: gaps(v, "before") for v in self.validation},
             "localisation": localisation(rep, record, predictions[(record.key, "before")], self._cut_base),
             "candidates": candidates, "selected": chosen, "ambiguous": ambiguous,
             "rounds": [[_candidate_row(r, i + 1) for i, r in enumerate(rows)] for rows in rounds],
-            "skipped": lib.skipped, "significant": bool(selected),
+            "skipped": lib.skipped, "significant": bool(selected), "refused": refused,
         }
         if selected:
             after = {"calibration": gaps(record, "after"),
                      "validation": {v.key: gaps(v, "after") for v in self.validation}}
-            reduction = {"calibration": 1 - total(after["calibration"]) / total(gap_before),
-                         "validation": {v.key: 1 - total(after["validation"][v.key]) / total(gaps(v, "before"))
+            reduction = {"calibration": 1 - _total(after["calibration"]) / _total(gap_before),
+                         "validation": {v.key: 1 - _total(after["validation"][v.key]) / _total(gaps(v, "before"))
                                         for v in self.validation}}
             if held_mask is not None:
-                reduction["held_out_window"] = 1 - total(gaps(record, "after", held_mask)) / total(
+                reduction["held_out_window"] = 1 - _total(gaps(record, "after", held_mask)) / _total(
                     gaps(record, "before", held_mask))
             out["gap_after"], out["gap_reduction"] = after, reduction
             names = " + ".join(f.candidate.label for f in selected)
             out["verdict"] = (f"the gap is explained by {names}: it removes {100 * reduction['calibration']:.0f} % "
                               "of the calibration gap" + "".join(f", {100 * v:.0f} % on {k}"
                                                                 for k, v in reduction["validation"].items()))
+        elif refused:
+            out["verdict"] = (f"the gap is not explained: {len(refused)} candidate effects beat the measurement "
+                              "noise on the cut replay, but each raises the closed-loop gap (see refused); a cause "
+                              "outside the candidates, or a logged driving signal the cut replay cannot use")
         else:
             best = rounds[0][0] if rounds and rounds[0] else None
             out["verdict"] = "no significant gap: no candidate effect beats the measurement noise" + (
@@ -250,6 +272,55 @@ class Diagnosis:
                 f"{100 * HELD_OUT_GAIN:g} %; best by BIC: {best['fit'].candidate.label}, delta BIC "
                 f"{best['delta_bic']:.1f}, held-out error ratio {best['held_out']:.3f})" if best else "")
         return out
+
+
+class _ClosedLoopGap:
+    """The closed-loop gap of the model with effects on the calibration samples (``mask``; all when None) of
+    ``record``: the mean gamma^2 of the compared signals (the figure the verdict reports), infinite when the
+    run did not produce a measured sample (a failed or diverged co-simulation)."""
+
+    def __init__(self, replayer: Replayer, record: Record, mask: np.ndarray | None):
+        self.replayer, self.record, self.mask = replayer, record, mask
+
+    def of(self, prediction: Prediction) -> float:
+        from fmicpem.diagnosis.localise import channel_gaps
+
+        keep = np.ones(len(self.record.time), bool) if self.mask is None else self.mask
+        measured = {s: self.record.signals[s][keep] for s in self.replayer.compared}
+        simulated = {s: prediction[s][keep] for s in self.replayer.compared}
+        if any((np.isfinite(measured[s]) & ~np.isfinite(simulated[s])).any() for s in measured):
+            return float("inf")
+        return _total(channel_gaps(self.record.time[keep], measured, simulated))
+
+    def confirm(self, significant: list[dict], fixed: Effects, gap_now: float, refused: list[dict],
+                progress: Progress) -> tuple[dict | None, list[dict], float]:
+        """The close-call choice (:func:`~.stepwise.choose`) among ``significant`` that lowers the closed-loop
+        gap of ``fixed`` (``gap_now``), its close calls and its gap; a choice that does not is appended to
+        ``refused`` and the choice is made again among the rest. (None, [], gap_now) when none is left."""
+        rows = list(significant)
+        while rows:
+            close = close_to_best(rows)
+            chosen = choose(close)
+            fit = chosen["fit"]
+            try:
+                gap, failure = self.of(self.replayer.closed_loop(self.record, fixed + fit.effects)), ""
+            except Exception as error:  # noqa: BLE001 - any failure of the run refuses the candidate
+                gap, failure = float("inf"), f": the closed-loop run fails ({type(error).__name__}: {error})"
+            if gap < gap_now:
+                return chosen, close, gap
+            reason = failure or (f"it fits the cut replay (delta BIC {chosen['delta_bic']:.1f}) but raises the "
+                                 f"closed-loop gap from {gap_now:.4g} to {gap:.4g}")
+            refused.append({"effect": fit.candidate.kind, "location": fit.candidate.location,
+                            "label": fit.candidate.label, "gap_before": gap_now,
+                            "gap_after": gap if np.isfinite(gap) else None, "reason": reason})
+            progress(f"refused {fit.candidate.label}: {reason}")
+            rows.remove(chosen)
+        return None, [], gap_now
+
+
+def _total(gaps: dict) -> float:
+    """The mean gamma^2 of per-signal gaps (:func:`~.localise.channel_gaps`)."""
+    return float(np.mean([v["gamma2"] for v in gaps.values()]))
 
 
 class _HeldOut:
@@ -347,5 +418,5 @@ def gap_with(study: Study | str | Path, record: str | Path, effects: Effects,
     p = rep.closed_loop(rec, effects)
     g = channel_gaps(rec.time, {s: rec.signals[s] for s in rep.compared}, {s: p[s] for s in rep.compared})
     out = {s: v["gamma2"] for s, v in g.items()}
-    out["total"] = float(np.mean(list(out.values())))
+    out["total"] = _total(g)
     return out

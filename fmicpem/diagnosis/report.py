@@ -139,7 +139,11 @@ def _candidates(d: Mapping) -> str:
     ambiguous = "".join(f"<li>{html.escape(' vs '.join(map(str, a.get('candidates', []))))}: "
                         f"{html.escape(str(a.get('reason', '')))}</li>" for a in d.get("ambiguous") or [])
     ranked = sorted(d.get("candidates") or [], key=lambda c: (c.get("rank") is None, c.get("rank") or 0))
-    return (_section("Selected effects", chosen + _pruned(d))
+    refused = "".join(f"<li>{html.escape(str(r.get('label', '?')))}: {html.escape(str(r.get('reason', '')))}</li>"
+                      for r in d.get("refused") or [])
+    refused = (f"<p>Refused because the closed-loop replay does not confirm them:</p><ul>{refused}</ul>"
+               if refused else "")
+    return (_section("Selected effects", chosen + _pruned(d) + refused)
             + _section("Ambiguities", f"<ul>{ambiguous}</ul>" if ambiguous else "")
             + _section("Candidates", _table(_CANDIDATE_HEADERS, _candidate_rows(ranked)) if ranked else ""))
 
