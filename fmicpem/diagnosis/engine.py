@@ -20,7 +20,9 @@ Decision rules (all stated in the report):
   FMU replayed open loop wanders from its logs; so the chosen candidate must also lower the closed-loop gap
   (mean gamma^2 of the compared signals, on the calibration samples) of the model with the effects selected
   so far. One that raises it, or whose closed-loop run fails, is refused (``refused`` in the summary, with
-  both gaps) and the choice is made again among the other significant candidates;
+  both gaps) and the choice is made again among the other significant candidates. When every significant
+  candidate is refused, the next shortlist of the screening (without the refused ones) is calibrated, up
+  to ``REFUSED_PASSES`` times;
 - effects are added one at a time (each on top of those already selected) until no candidate is
   significant or ``MAX_EFFECTS`` are selected; nothing significant gives the verdict "no significant gap";
 - then backward elimination (:mod:`.stepwise`): each selected effect is re-fitted on top of the others
@@ -56,6 +58,7 @@ COLLINEAR = 0.98
 HELD_OUT_GAIN = 0.05
 MAX_EFFECTS = 3
 SHORTLIST = (8, 4)  # candidates calibrated after screening, in the first and in later selection rounds
+REFUSED_PASSES = 2  # further shortlists tried when the closed-loop check refused every significant candidate
 
 Progress = Callable[[str], None]
 
@@ -63,7 +66,7 @@ Progress = Callable[[str], None]
 @dataclass
 class DiagnosisResult:
     """``summary``: the JSON-able diagnosis (see ``docs/diagnosis.md``); ``selected``: the fitted effects;
-    ``fits``: every calibrated candidate of the first round; ``predictions``: closed-loop replays
+    ``fits``: every candidate calibrated before the first selection; ``predictions``: closed-loop replays
     ``{(record key, "before" | "after"): prediction}``; ``records``: calibration first."""
 
     summary: dict
@@ -133,6 +136,7 @@ class Diagnosis:
         rss_now = objective.rss(fixed)
         held_now = held_start = sum(h.rss(fixed) for h in held)
         lengths = _lengths(record, rep.compared, cal_mask)
+        stalled = 0  # passes in a row that refused every significant candidate
         with Workers(objective, self.workers, self.executor) as workers:
             while len(selected) < MAX_EFFECTS:
                 taken = {(f.candidate.kind, f.candidate.location) for f in selected} | {
@@ -150,7 +154,8 @@ class Diagnosis:
                         rss_now, held_now = alone.rss, sum(h.rss(h.fixed + alone.effects) for h in held)
                 fits = workers.calibrate(shortlist, fixed, nuisance)
                 if "signal_loss" in self.setup.kinds:
-                    done = {f.candidate.location for f in selected if f.candidate.kind == "signal_loss"}
+                    done = {f.candidate.location for f in selected if f.candidate.kind == "signal_loss"} | {
+                        r["location"] for r in refused if r["effect"] == "signal_loss"}
                     fits += signal_loss_fits(objective, fixed, [p for p, _ in places(rep) if p not in done])
                 best = min(fits, key=lambda f: f.rss)
                 n_eff = effective_size(best.residual, lengths)
@@ -158,7 +163,9 @@ class Diagnosis:
                 rows.sort(key=lambda r: r["delta_bic"])
                 rounds.append(rows)
                 if not selected:
-                    first_fits = fits
+                    first_fits += fits
+                refused_before = len(refused)
+
                 def is_significant(r: dict) -> bool:
                     return r["delta_bic"] < -BIC_MARGIN and r["held_out"] < 1 - HELD_OUT_GAIN * held_start / held_now
 
@@ -171,9 +178,12 @@ class Diagnosis:
                     rows.sort(key=lambda r: r["delta_bic"])
                     chosen, close, gap = closed.confirm([r for r in drifts if is_significant(r)], fixed, gap_now,
                                                         refused, self.progress)
+                if chosen is None and len(refused) > refused_before and stalled < REFUSED_PASSES:
+                    stalled += 1  # the next shortlist, without the refused candidates
+                    continue
                 if chosen is None:
                     break
-                gap_now = gap
+                stalled, gap_now = 0, gap
                 ambiguous += _ambiguities(chosen, close, objective, fixed)
                 selected.append(chosen["fit"])
                 forward_rows.append(chosen)
