@@ -228,6 +228,11 @@ def test_score_wrong_kind_at_the_right_place_and_ambiguity():
     assert math.isnan(row["parameter_error"]) and row["parameter_ok"] is False
     said = [{"candidates": ["first_order at chain:actuator", "delay at chain:actuator"], "reason": "..."}]
     assert score_case(DELAY, _summary(wrong, ambiguous=said), {"validation": 0.98})["ambiguous_ok"] is True
+    # two effects: the gain found, the delay taken for a lag; the ambiguity must name the delay
+    both, gain = case("delay_and_sensor_gain"), _item("gain", "chain:sensor", factor=1.05)
+    assert score_case(both, _summary(gain, wrong), {"validation": 0.98})["ambiguous_ok"] is False
+    row = score_case(both, _summary(gain, wrong, ambiguous=said), {"validation": 0.98})
+    assert row["ambiguous_ok"] is True and row["effect_ok"] is False and row["location_ok"] is True
 
 
 def test_score_parameter_error_is_relative_to_the_deviation_and_tolerance_depends_on_noise():

@@ -492,7 +492,7 @@ def score_case(case: SyntheticCase, diagnosis: Mapping, true_gap: Mapping) -> di
 
     Returns a row: ``effect_ok`` (the first len(effects) selected effects are the injected kinds, a parameter
     change naming the right parameter), ``location_ok`` (their locations are right), ``ambiguous_ok``
-    (effect right or the diagnosis reported the true effect as indistinguishable from its choice),
+    (effects right, or each true effect not found was reported as indistinguishable from one chosen instead),
     ``parameter_error`` (largest relative error of the true effects' parameters, against the deviation from
     the no-effect value, see :data:`IDENTITY`; NaN when the effect was not found), ``parameter_ok``,
     ``gap_reduction`` / ``true_gap_reduction`` (validation), ``gap_ratio`` and ``gap_ok`` (at least
@@ -518,11 +518,15 @@ def score_case(case: SyntheticCase, diagnosis: Mapping, true_gap: Mapping) -> di
     head = found[:len(true_keys)]
     row["effect_ok"] = sorted(k for k, _ in head) == sorted(k for k, _ in true_keys)
     row["location_ok"] = sorted(loc for _, loc in head) == sorted(loc for _, loc in true_keys)
-    ambiguous = {frozenset(a.get("candidates", [])) for a in diagnosis.get("ambiguous") or []}
-    row["ambiguous_ok"] = row["effect_ok"] or (len(true_keys) == 1 and bool(head) and any(
-        {_label(true_keys[0][0].partition(":")[0], true_keys[0][1]), _label(head[0][0].partition(":")[0],
-                                                                              head[0][1])} <= a
-        for a in ambiguous))
+    ambiguous = [set(a.get("candidates", [])) for a in diagnosis.get("ambiguous") or []]
+
+    def said(true: tuple[str, str], other: tuple[str, str]) -> bool:  # reported as indistinguishable
+        labels = {_label(true[0].partition(":")[0], true[1]), _label(other[0].partition(":")[0], other[1])}
+        return any(labels <= a for a in ambiguous)
+
+    missing, extra = [k for k in true_keys if k not in head], [k for k in head if k not in true_keys]
+    row["ambiguous_ok"] = row["effect_ok"] or (bool(missing) and len(missing) == len(extra) and all(
+        any(said(t, f) for f in extra) for t in missing))
 
     errors = []
     for effect, key in zip(case.effects.items, true_keys):
