@@ -123,7 +123,7 @@ class Diagnosis:
         held = [_HeldOut(rep, v, sc, None) for v in self.validation] or [_HeldOut(rep, record, sc, held_mask,
                                                                                     objective.base)]
         closed = _ClosedLoopGap(rep, record, cal_mask)
-        gap_now = closed.of(before[record.key])
+        gap_now = gap_nominal = closed.of(before[record.key])
         refused: list[dict] = []
         lib = library(rep, record)
         self.progress(f"screening {len(lib.candidates)} candidate effects")
@@ -203,7 +203,7 @@ class Diagnosis:
             backward = Backward(objective, held, self._row, lengths)
             selected, chosen_rows, pruned = backward.run(selected)
             fixed = sum((f.effects for f in selected), Effects())
-            if pruned and closed.of(rep.closed_loop(record, fixed)) >= closed.of(before[record.key]):
+            if pruned and closed.of(rep.closed_loop(record, fixed)) >= gap_nominal:
                 self.progress("the pruned set does not lower the closed-loop gap: the forward selection is kept")
                 selected, fixed, pruned, chosen_rows = forward_fits, forward_fixed, [], forward_rows
                 backward.realise_held(selected)
@@ -315,7 +315,7 @@ class _ClosedLoopGap:
             try:
                 gap, failure = self.of(self.replayer.closed_loop(self.record, fixed + fit.effects)), ""
             except Exception as error:  # noqa: BLE001 - any failure of the run refuses the candidate
-                gap, failure = float("inf"), f": the closed-loop run fails ({type(error).__name__}: {error})"
+                gap, failure = float("inf"), f"the closed-loop run fails ({type(error).__name__}: {error})"
             if gap < gap_now:
                 return chosen, close, gap
             reason = failure or (f"it fits the cut replay (delta BIC {chosen['delta_bic']:.1f}) but raises the "
