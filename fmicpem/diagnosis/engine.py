@@ -110,8 +110,6 @@ class Diagnosis:
 
     def run(self) -> DiagnosisResult:
         """Everything, in the order of the module docstring."""
-        from fmicpem.diagnosis.localise import channel_gaps
-
         started = time.perf_counter()
         rep, record = self.replayer, self.record
         cal_mask, held_mask = self._masks()
@@ -211,8 +209,7 @@ class Diagnosis:
         realised = {record.key: fixed} | ({h.record.key: h.fixed for h in held} if self.validation else {})
         after = {r.key: rep.closed_loop(r, realised[r.key]) for r in [record, *self.validation]} if selected else {}
         predictions = {(k, "before"): v for k, v in before.items()} | {(k, "after"): v for k, v in after.items()}
-        summary = self._summary(lib, rounds, chosen_rows, ambiguous, refused, predictions, channel_gaps,
-                                held_mask)
+        summary = self._summary(lib, rounds, chosen_rows, ambiguous, refused, predictions, held_mask)
         summary["forward"], summary["pruned"] = forward, pruned
         summary["timings"] = {"total_s": time.perf_counter() - started, "evaluations": objective.evaluations}
         return DiagnosisResult(summary, selected, first_fits, predictions, [record, *self.validation], self.setup,
@@ -230,17 +227,14 @@ class Diagnosis:
 
     # ----- summary -----
     def _summary(self, lib: Library, rounds: list[list[dict]], chosen_rows: list[dict], ambiguous: list[dict],
-                 refused: list[dict], predictions: dict, channel_gaps, held_mask: np.ndarray | None) -> dict:
+                 refused: list[dict], predictions: dict, held_mask: np.ndarray | None) -> dict:
         """The JSON-able summary; ``chosen_rows``: the selected effects' contribution rows, best first;
         ``refused``: the candidates the closed-loop check refused (:meth:`_ClosedLoopGap.confirm`)."""
         rep, record = self.replayer, self.record
         records = [record, *self.validation]
 
         def gaps(r: Record, which: str, mask: np.ndarray | None = None) -> dict:
-            p = predictions[(r.key, which)]
-            keep = slice(None) if mask is None else mask
-            return channel_gaps(r.time[keep], {s: r.signals[s][keep] for s in rep.compared},
-                                {s: p[s][keep] for s in rep.compared})
+            return _gaps(r, predictions[(r.key, which)], rep.compared, mask)
 
         gap_before = gaps(record, "before")
         candidates = [_candidate_row(row, rank) for rank, row in enumerate(rounds[0], start=1)] if rounds else []
@@ -293,14 +287,12 @@ class _ClosedLoopGap:
         self.replayer, self.record, self.mask = replayer, record, mask
 
     def of(self, prediction: Prediction) -> float:
-        from fmicpem.diagnosis.localise import channel_gaps
-
-        keep = np.ones(len(self.record.time), bool) if self.mask is None else self.mask
-        measured = {s: self.record.signals[s][keep] for s in self.replayer.compared}
-        simulated = {s: prediction[s][keep] for s in self.replayer.compared}
-        if any((np.isfinite(measured[s]) & ~np.isfinite(simulated[s])).any() for s in measured):
+        keep = slice(None) if self.mask is None else self.mask
+        signals = self.record.signals
+        if any((np.isfinite(signals[s][keep]) & ~np.isfinite(prediction[s][keep])).any()
+               for s in self.replayer.compared):
             return float("inf")
-        return _total(channel_gaps(self.record.time[keep], measured, simulated))
+        return _total(_gaps(self.record, prediction, self.replayer.compared, self.mask))
 
     def confirm(self, significant: list[dict], fixed: Effects, gap_now: float, refused: list[dict],
                 progress: Progress) -> tuple[dict | None, list[dict], float]:
@@ -326,6 +318,16 @@ class _ClosedLoopGap:
             progress(f"refused {fit.candidate.label}: {reason}")
             rows.remove(chosen)
         return None, [], gap_now
+
+
+def _gaps(record: Record, prediction: Prediction, signals: list[str], mask: np.ndarray | None) -> dict:
+    """Per-signal gaps (:func:`~.localise.channel_gaps`) of ``prediction`` against ``record`` on the samples
+    of ``mask`` (all when None)."""
+    from fmicpem.diagnosis.localise import channel_gaps
+
+    keep = slice(None) if mask is None else mask
+    return channel_gaps(record.time[keep], {s: record.signals[s][keep] for s in signals},
+                        {s: prediction[s][keep] for s in signals})
 
 
 def _total(gaps: dict) -> float:
@@ -419,14 +421,12 @@ def gap_with(study: Study | str | Path, record: str | Path, effects: Effects,
              channels: str | Path | None = None) -> dict[str, float]:
     """Closed-loop gap (gamma^2 per compared signal and their mean, "total") of the model with ``effects``
     on a record: what a known effect achieves (used to score diagnoses)."""
-    from fmicpem.diagnosis.localise import channel_gaps
-
     study = study if isinstance(study, Study) else load_study(study)
     setup = read_setup(study, channels)
     rep = Replayer(study, setup)
     rec = read_record(record, setup.channels, study.settings.dt, setup.time_column, rep.inputs)
     p = rep.closed_loop(rec, effects)
-    g = channel_gaps(rec.time, {s: rec.signals[s] for s in rep.compared}, {s: p[s] for s in rep.compared})
+    g = _gaps(rec, p, rep.compared, None)
     out = {s: v["gamma2"] for s, v in g.items()}
     out["total"] = _total(g)
     return out
