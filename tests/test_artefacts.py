@@ -590,3 +590,27 @@ def test_profile_adds_the_interpolated_offset():
     chain.reset(0.1, 5, 0, "c")
     out = [chain.step(k, np.array([10.0, 20.0])) for k in range(6)]
     assert np.allclose([o[0] for o in out], [11, 11, 12, 13, 13, 13]) and np.allclose(out[2], [12, 22])
+
+
+SERIES = {"gain": {"factor": [1.03, 0.97]}, "bias": {"value": [0.2, -0.1]}, "noise": {"variance": [0.5, 2.0]},
+          "delay": {"duration": 0.0137}, "signal_loss": {"probability": 0.05, "rate": 8.0},
+          "quantisation": {"resolution": [0.3, 0.05]}, "zoh": {"period": 0.023},
+          "saturation": {"lower": -1.0, "upper": [0.8, 1.5]}, "first_order": {"time_constant": 0.03},
+          "second_order": {"natural_frequency": 30.0, "damping_ratio": 0.4}, "drift": {"rate": 2.0, "std": [0.3, 1.0]},
+          "hold": {"starts": [0.05, 0.4], "durations": [0.03, 0.2]}, "profile": {"times": [0.0, 2.0], "values": [0.0, 1.0]}}
+
+
+@pytest.mark.parametrize("specs", [[S(kind, params)] for kind, params in SERIES.items()] + [MIXED],
+                         ids=[*SERIES, "mixed"])
+def test_a_whole_run_at_once_is_bitwise_the_stepped_run(specs):
+    """ArtefactChain.run (each block's vectorised series, used by the diagnosis's offline replays) gives bitwise
+    the outputs of step() called row by row, for every kind, on a two-component signal with the same seed."""
+    assert set(SERIES) == set(PARAMETERS)
+    x = np.random.default_rng(3).normal(size=(601, 2))
+    stepped, _ = run(specs, x, 0.01, seed=5)
+    chain = ArtefactChain.from_specs(specs)
+    chain.reset(0.01, 600, 5, "ship.f->rig.f", width=2)
+    assert np.array_equal(chain.run(x), stepped)
+    assert chain.get_state() == 600
+    with pytest.raises(ArtefactError, match="fresh reset"):
+        chain.run(x)

@@ -143,6 +143,12 @@ class Block:
         """Return the output at ``t_k`` for the input sample ``x`` at ``t_k``."""
         raise NotImplementedError
 
+    def series(self, x: np.ndarray) -> np.ndarray:
+        """The outputs of a whole allocated run at once: row k of the result is ``step(k, x[k])`` for the
+        inputs ``x`` of shape (n_steps + 1, width), bitwise (the same operations, on whole columns). For an
+        offline replay of a recorded signal; this default steps through the rows."""
+        return np.array([self.step(k, row) for k, row in enumerate(x.tolist())], dtype=float).reshape(x.shape)
+
 
 class AdditiveBlock(Block):
     """``y_k = x_k + s_k`` with an exogenous sequence ``s`` of shape (n_steps + 1, width) drawn at allocation
@@ -156,10 +162,14 @@ class AdditiveBlock(Block):
         raise NotImplementedError
 
     def allocate(self, dt: float, n_steps: int, width: int, seed: np.random.SeedSequence) -> None:
-        self._s = self.draw(dt, n_steps, width, seed).tolist()
+        self._sequence = np.asarray(self.draw(dt, n_steps, width, seed), dtype=float)
+        self._s = self._sequence.tolist()
 
     def step(self, k: int, x: list[float]) -> list[float]:
         return list(map(add, x, self._s[k]))
+
+    def series(self, x: np.ndarray) -> np.ndarray:
+        return x + self._sequence
 
 
 class ResampleBlock(Block):
@@ -182,9 +192,10 @@ class ResampleBlock(Block):
         p = np.where(np.abs(p - grid) <= SNAP, grid, p)
         i = np.floor(p)
         w = p - i
-        self._i = i.astype(int).tolist()
+        self._positions = (i.astype(int), w, 1.0 - w)
+        self._i = self._positions[0].tolist()
         self._w = w.tolist()
-        self._a = (1.0 - w).tolist()
+        self._a = self._positions[2].tolist()
         self._m = width
         self._buf = array("d", bytes(8 * (n_steps + 1) * width))  # the history: component c of step k at k m + c
 
@@ -200,6 +211,14 @@ class ResampleBlock(Block):
             return b[i:i + m].tolist()
         a = self._a[k]
         return [a * b[c] + w * b[c + m] for c in range(i, i + m)]
+
+    def series(self, x: np.ndarray) -> np.ndarray:
+        i, w, a = self._positions
+        y = x[i]
+        between = np.flatnonzero(w)  # where p_k is not on the grid (then i_k < k, so i_k + 1 <= k)
+        j = i[between]
+        y[between] = a[between, None] * x[j] + w[between, None] * x[j + 1]
+        return y
 
 
 class LinearBlock(Block):
@@ -270,3 +289,22 @@ class LinearBlock(Block):
                 z[i + 3 * m] = b1 * p + b2 * q + b3 * v
                 y.append(c1 * p + c2 * q + c3 * v)
         return y
+
+    def series(self, x: np.ndarray) -> np.ndarray:
+        out = []
+        for u in x.T.tolist():  # per component, the recursion of step() in the same order
+            y = []
+            if self._n == 1:
+                c1, c2, a1, a2 = self._coef
+                p = self._e0[0] * u[0]
+                for v in u:
+                    y.append(c1 * p + c2 * v)
+                    p = a1 * p + a2 * v
+            else:
+                c1, c2, c3, a1, a2, a3, b1, b2, b3 = self._coef
+                p, q = self._e0[0] * u[0], self._e0[1] * u[0]
+                for v in u:
+                    y.append(c1 * p + c2 * q + c3 * v)
+                    p, q = a1 * p + a2 * q + a3 * v, b1 * p + b2 * q + b3 * v
+            out.append(y)
+        return np.array(out, dtype=float).T.reshape(x.shape)

@@ -31,6 +31,9 @@ class Gain(Block):
     def step(self, k: int, x: list[float]) -> list[float]:
         return list(map(mul, x, self._factors))
 
+    def series(self, x: np.ndarray) -> np.ndarray:
+        return x * np.array(self._factors)
+
 
 class Bias(Block):
     """``bias``: ``y = x + value`` (value in signal units, scalar or one per component)."""
@@ -45,6 +48,9 @@ class Bias(Block):
 
     def step(self, k: int, x: list[float]) -> list[float]:
         return list(map(add, x, self._values))
+
+    def series(self, x: np.ndarray) -> np.ndarray:
+        return x + np.array(self._values)
 
 
 class Noise(AdditiveBlock):
@@ -232,6 +238,9 @@ class Quantisation(Block):
     def step(self, k: int, x: list[float]) -> list[float]:
         return (np.rint(np.array(x) / self._q) * self._q).tolist()
 
+    def series(self, x: np.ndarray) -> np.ndarray:
+        return np.rint(x / self._q) * self._q
+
 
 class Saturation(Block):
     """``saturation``: ``y = min(max(x, lower), upper)``; either bound may be omitted (lower <= upper)."""
@@ -252,6 +261,9 @@ class Saturation(Block):
 
     def step(self, k: int, x: list[float]) -> list[float]:
         return np.minimum(np.maximum(np.array(x), self._lo), self._hi).tolist()
+
+    def series(self, x: np.ndarray) -> np.ndarray:
+        return np.minimum(np.maximum(x, self._lo), self._hi)
 
 
 class FirstOrder(LinearBlock):

@@ -113,6 +113,21 @@ class ArtefactChain:
             x = block.step(k, x)
         return x
 
+    def run(self, values: np.ndarray) -> np.ndarray:
+        """The whole run at once, right after :meth:`reset`: ``values`` of shape (n_steps + 1, m) are the inputs
+        of steps 0..n_steps; returns the outputs (same shape), bitwise those of :meth:`step` called for every
+        row in order (each block's :meth:`~fmicpem.artefacts.base.Block.series`). For offline replays of
+        recorded signals, where stepping row by row would cost more than the arithmetic."""
+        values = np.asarray(values, dtype=float)
+        if self._k != -1 or values.ndim != 2 or len(values) != self._n + 1:
+            raise ArtefactError(f"artefact chain: run() needs a fresh reset() and {self._n + 1} rows, got "
+                                f"shape {values.shape} after step {self._k}")
+        self._check(0, values.shape[1:])
+        for block in self._blocks:
+            values = block.series(values)
+        self._k = self._n
+        return values
+
     def get_state(self) -> int:
         """An opaque snapshot (the last step processed, -1 before the first)."""
         return self._k

@@ -108,10 +108,7 @@ def apply_chain(specs: list[ArtefactSpec], values: np.ndarray, dt: float, seed: 
     samples = values.reshape(len(values), -1)
     chain = ArtefactChain.from_specs(specs)
     chain.reset(dt, len(samples) - 1, seed, name, width=samples.shape[1])
-    out = np.empty_like(samples)
-    for k, x in enumerate(samples):
-        out[k] = chain.step(k, x)
-    return out.reshape(values.shape)
+    return chain.run(samples).reshape(values.shape)
 
 
 def _chain(system: System, name: str, location: str):

@@ -13,6 +13,7 @@ stepping. Excited inputs follow their time function, ramped between grid values 
 An FMU that cannot roll back makes the coupling non-iterative (one pass per step); an FMU that cannot
 interpolate inputs (or ``hold_inputs``) holds each input at its latest iterate over the step, and excited
 inputs at their value at t_n+1. Both are reported once, as a warning and in :attr:`CoSimulationResult.notes`.
+A system without connections is stepped once per step, without saving FMU states.
 
 Artefact chains are rolled back with the FMUs at every pass; their random realisations are drawn once per
 run from (seed, chain name, block) and indexed by step, so iterating never re-draws them and a run is
@@ -217,7 +218,9 @@ class _Loop:
             self._instances.append(FMUInstance(w.paths[comp.name], comp.name, w.parameters[comp.name]))
             self.slaves[comp.name] = Slave(self._instances[-1], w.inputs[comp.name], w.outputs[comp.name],
                                            s.hold_inputs)
-        self.iterative = all(sl.rollback for sl in self.slaves.values())
+        # without connections (FMUs driven by excitations alone, e.g. a replay of recorded inputs) one pass
+        # per step is exact, so the FMU states are not saved for a rollback
+        self.iterative = bool(system.connections) and all(sl.rollback for sl in self.slaves.values())
         self.order = [self.slaves[n] for n in w.order]
         self.chains, groups = self._chains(system, w, s.seed)
         n_conn = len(system.connections)
