@@ -218,9 +218,7 @@ class _Loop:
             self._instances.append(FMUInstance(w.paths[comp.name], comp.name, w.parameters[comp.name]))
             self.slaves[comp.name] = Slave(self._instances[-1], w.inputs[comp.name], w.outputs[comp.name],
                                            s.hold_inputs)
-        # without connections (FMUs driven by excitations alone, e.g. a replay of recorded inputs) one pass
-        # per step is exact, so the FMU states are not saved for a rollback
-        self.iterative = bool(system.connections) and all(sl.rollback for sl in self.slaves.values())
+        self.iterative = all(sl.rollback for sl in self.slaves.values())
         self.order = [self.slaves[n] for n in w.order]
         self.chains, groups = self._chains(system, w, s.seed)
         n_conn = len(system.connections)
@@ -347,6 +345,10 @@ class _Loop:
         Returns (passes, residual, converged); a non-iterative step counts as converged.
         """
         s, t = self.settings, n * self.dt
+        if stepping and not self.u_now:  # no connections: one pass, nothing to converge or to roll back
+            self._begin(n, True)
+            self._pass(t, n + 1, self.u_next, True)
+            return 1, 0.0, True
         k_out = n + 1 if stepping else 0
         iterative = self.iterative or not stepping
         passes = s.max_iterations if iterative else 1
