@@ -24,7 +24,8 @@ class ArtefactChain:
     Use per run: ``reset(dt, n_steps, seed, connection)``, then ``step(k, x)`` for ``k = 0, 1, ..., n_steps``
     with the sample ``x`` (shape ``(m,)``) of the sending port at ``t_k = k*dt``; it returns a new array, the
     value for the receiving port at ``t_k``. :meth:`step_values` does the same on lists of Python floats (the
-    blocks compute on those; it spares the master loop the conversions). Call ``step(0, y(0))`` first: it
+    blocks compute on those; it spares the master loop the conversions). :meth:`run` processes a whole
+    recorded series at once (offline replays), with the same results. Call ``step(0, y(0))`` first: it
     initialises the history (delay holds x_0 before t = 0; dynamic blocks start in equilibrium with x_0).
 
     Iterations: ``step(k, .)`` may be repeated, with or without ``set_state(get_state())`` before it; the
