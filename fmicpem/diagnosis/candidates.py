@@ -1,6 +1,11 @@
 """The library of candidate effects a diagnosis tries: every artefact kind of thesis Table 3.1 at every place
-of the model (each chain or identity connection, each measured input, each compared output that is not the
-received end of a replayed chain) and the FMU parameters the diagnosis table declares uncertain.
+of the model (each chain or identity connection, each measured input, each compared output, the logged
+received ends of replayed chains included) and the FMU parameters the diagnosis table declares uncertain.
+
+A logged received end is a place of its own: an effect there sits in the logger, after the value has
+entered the receiving FMU (``output:COMP.VAR``), where the same effect at the end of the chain acts on the
+system. The cut replay cannot tell the two apart (it predicts the logged value either way); the closed loop
+can, and the held-out error, measured in the closed loop (:mod:`.engine`), decides between them.
 
 A :class:`Candidate` knows its fitted parameters, their bounds, the value that makes it the identity (no
 effect) and its multi-start points, and turns a parameter vector into an :class:`~.effects.Effect`.
@@ -116,8 +121,7 @@ def places(replayer: Replayer) -> list[tuple[str, list[str]]]:
         if c.chain is None:
             out.append((f"connection:{c.name}", [f"{c.end[0]}.{c.end[1]}", f"{c.start[0]}.{c.start[1]}"]))
     out += [(f"input:{s}", [s]) for s in replayer.inputs]
-    received = {r for ch in replayer.cut_chains for r in ch.received}
-    out += [(f"output:{s}", [s]) for s in replayer.compared if s not in received]
+    out += [(f"output:{s}", [s]) for s in replayer.compared]
     return out
 
 

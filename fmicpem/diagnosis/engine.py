@@ -5,12 +5,15 @@ Decision rules (all stated in the report):
 
 - a candidate is *significant* when its BIC (on the effective sample size, :mod:`.calibrate`) is lower than
   the model's without it by more than ``BIC_MARGIN`` (10: "very strong" on Kass and Raftery's scale) and it
-  lowers the held-out error (validation records, else the held-out tail of the record) by at least
-  ``HELD_OUT_GAIN`` (5 %) of the held-out error of the model as given (so that effects added later must
-  still explain a share of the original gap, not of what is left of it). The second rule guards against
-  flexible effects that fit the noise that logged driving signals carry into an open-loop replay (a
-  quantiser's irregular cost can always find a step that lowers a noise-driven residual on the
-  calibration record; it does not carry over);
+  lowers the held-out error (the closed-loop replay's error on the validation records, else on the
+  held-out tail of the record) by at least ``HELD_OUT_GAIN`` (5 %) of the held-out error of the model as
+  given (so that effects added later must still explain a share of the original gap, not of what is left
+  of it). The second rule guards against flexible effects that fit the noise that logged driving signals
+  carry into an open-loop replay (a quantiser's irregular cost can always find a step that lowers a
+  noise-driven residual on the calibration record; it does not carry over). The held-out error is that of
+  the closed loop because the cut replay cannot tell an effect at the end of a chain from the same effect
+  in the logger of the chain's received value (it predicts the logged value either way), while only the
+  first acts on the test;
 - close calls are the significant candidates within ``BIC_MARGIN`` of the best BIC or within
   ``HELD_OUT_TIE`` of the best held-out error; among them the held-out error decides (where it agrees
   within ``HELD_OUT_TIE``, the one with fewer parameters is kept, then the lower BIC); they are
@@ -21,8 +24,10 @@ Decision rules (all stated in the report):
   (mean gamma^2 of the compared signals, on the calibration samples) of the model with the effects selected
   so far. One that raises it, or whose closed-loop run fails, is refused (``refused`` in the summary, with
   both gaps) and the choice is made again among the other significant candidates. When every significant
-  candidate is refused, the next shortlist of the screening (without the refused ones) is calibrated, up
-  to ``REFUSED_PASSES`` times;
+  candidate is refused, the next shortlist of the screening (without the candidates calibrated since the
+  last selection) is calibrated, up to ``FURTHER_SHORTLISTS`` times; so it is before the first selection
+  when some candidate beat the BIC margin but not the held-out rule (the shortlist ranks by the
+  calibration fit, which an effect that fits the logged noise wins);
 - effects are added one at a time (each on top of those already selected) until no candidate is
   significant or ``MAX_EFFECTS`` are selected; nothing significant gives the verdict "no significant gap";
 - then backward elimination (:mod:`.stepwise`): each selected effect is re-fitted on top of the others
@@ -35,6 +40,7 @@ Decision rules (all stated in the report):
 from __future__ import annotations
 
 import dataclasses
+import pickle
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -58,7 +64,7 @@ COLLINEAR = 0.98
 HELD_OUT_GAIN = 0.05
 MAX_EFFECTS = 3
 SHORTLIST = (8, 4)  # candidates calibrated after screening, in the first and in later selection rounds
-REFUSED_PASSES = 2  # further shortlists tried when the closed-loop check refused every significant candidate
+FURTHER_SHORTLISTS = 2  # shortlists calibrated after a pass that ended without a choice (see the docstring)
 
 Progress = Callable[[str], None]
 
@@ -134,11 +140,12 @@ class Diagnosis:
         rss_now = objective.rss(fixed)
         held_now = held_start = sum(h.rss(fixed) for h in held)
         lengths = _lengths(record, rep.compared, cal_mask)
-        stalled = 0  # passes in a row that refused every significant candidate
-        with Workers(objective, self.workers, self.executor) as workers:
+        stalled = 0  # passes in a row that ended without a choice
+        tried: set[tuple[str, str]] = set()  # calibrated since the last selection without being chosen
+        with Workers(objective, self.workers, self.executor, held) as workers:
             while len(selected) < MAX_EFFECTS:
                 taken = {(f.candidate.kind, f.candidate.location) for f in selected} | {
-                    (r["effect"], r["location"]) for r in refused}
+                    (r["effect"], r["location"]) for r in refused} | tried
                 pool = [c for c in lib.candidates if (c.kind, c.location) not in taken]
                 costs = workers.screen(pool, fixed, rss_now)
                 screened = sorted(((cost, i, c) for i, (cost, c) in enumerate(zip(costs, pool))), key=lambda x: x[:2])
@@ -152,11 +159,11 @@ class Diagnosis:
                         rss_now, held_now = alone.rss, sum(h.rss(h.fixed + alone.effects) for h in held)
                 fits = workers.calibrate(shortlist, fixed, nuisance)
                 if "signal_loss" in self.setup.kinds:
-                    done = {f.candidate.location for f in selected if f.candidate.kind == "signal_loss"} | {
-                        r["location"] for r in refused if r["effect"] == "signal_loss"}
-                    fits += signal_loss_fits(objective, fixed, [p for p, _ in places(rep) if p not in done])
+                    fits += signal_loss_fits(objective, fixed, [p for p, _ in places(rep)
+                                                                if ("signal_loss", p) not in taken])
                 best = min(fits, key=lambda f: f.rss)
                 n_eff = effective_size(best.residual, lengths)
+                workers.errors([(i, h.with_fit(f)) for f in fits for i, h in enumerate(held)])
                 rows = [self._row(f, held, rss_now, held_now, n_eff) for f in fits]
                 rows.sort(key=lambda r: r["delta_bic"])
                 rounds.append(rows)
@@ -170,18 +177,22 @@ class Diagnosis:
                 significant = [r for r in rows if is_significant(r)]
                 chosen, close, gap = closed.confirm(significant, fixed, gap_now, refused, self.progress)
                 if chosen is None and "drift" in self.setup.kinds:  # a drift only for what nothing else explains
-                    drifts = [self._row(f, held, rss_now, held_now, n_eff)
-                              for f in drift_fits(objective, fixed, [p for p, _ in places(rep)])]
+                    found = drift_fits(objective, fixed, [p for p, _ in places(rep) if ("drift", p) not in taken])
+                    workers.errors([(i, h.with_fit(f)) for f in found for i, h in enumerate(held)])
+                    drifts = [self._row(f, held, rss_now, held_now, n_eff) for f in found]
                     rows += drifts
                     rows.sort(key=lambda r: r["delta_bic"])
                     chosen, close, gap = closed.confirm([r for r in drifts if is_significant(r)], fixed, gap_now,
                                                         refused, self.progress)
-                if chosen is None and len(refused) > refused_before and stalled < REFUSED_PASSES:
-                    stalled += 1  # the next shortlist, without the refused candidates
+                promising = len(refused) > refused_before or (
+                    not selected and any(r["delta_bic"] < -BIC_MARGIN for r in rows))
+                if chosen is None and promising and stalled < FURTHER_SHORTLISTS:
+                    stalled += 1  # the next shortlist, without the candidates tried or refused
+                    tried |= {(r["fit"].candidate.kind, r["fit"].candidate.location) for r in rows}
                     continue
                 if chosen is None:
                     break
-                stalled, gap_now = 0, gap
+                stalled, gap_now, tried = 0, gap, set()
                 ambiguous += _ambiguities(chosen, close, objective, fixed)
                 selected.append(chosen["fit"])
                 forward_rows.append(chosen)
@@ -336,15 +347,25 @@ def _total(gaps: dict) -> float:
 
 
 class _HeldOut:
-    """RSS of the cut replay of a held-out record (or of the held-out samples of the calibration record)."""
+    """The held-out error of the model with effects: the RSS of the closed-loop replay's residuals on a
+    held-out record (or on the held-out samples of the calibration record), in the objective's units (the
+    error scales of the cut replay). Closed loop, because effects that the cut replay cannot tell apart can
+    act differently on the test: a quantiser at the end of a chain feeds the loop, one in the logger of the
+    chain's received value does not. Random effects are realised on the cut replay (:attr:`base`). Errors are
+    kept per set of effects (:meth:`knows`, :meth:`remember`), so one computed on a worker is not re-run."""
 
     def __init__(self, replayer: Replayer, record: Record, sc: dict[str, float], mask: np.ndarray | None,
                  base: Prediction | None = None):
         self.replayer, self.record, self.scales, self.mask = replayer, record, sc, mask
         self.base = base if base is not None else replayer.cut(record)
         self.fixed = Effects()  # the effects selected so far, realised on this record
+        self._known: dict[bytes, float] = {}
+
+    def __getstate__(self) -> dict:  # a worker needs the record, not what the driver has computed
+        return dict(self.__dict__, _known={})
 
     def prediction(self, effects: Effects) -> Prediction:
+        """The cut replay with ``effects`` (where random effects are realised)."""
         return self.replayer.cut(self.record, effects, self.base) if effects.items else self.base
 
     def with_fit(self, fit: Fit) -> Effects:
@@ -353,9 +374,30 @@ class _HeldOut:
             return self.fixed + fit.effects
         return self.fixed + fit.realise(self.record, self.prediction(self.fixed), self.mask)
 
-    def rss(self, effects: Effects) -> float:
-        r = residuals(self.record, self.prediction(effects), self.replayer.compared, self.scales, self.mask)
+    def closed_rss(self, effects: Effects) -> float:
+        """The closed-loop RSS with ``effects`` (infinite when the run fails)."""
+        try:
+            prediction = self.replayer.closed_loop(self.record, effects)
+        except Exception:  # noqa: BLE001 - a failed run explains nothing
+            return float("inf")
+        r = residuals(self.record, prediction, self.replayer.compared, self.scales, self.mask)
         return float(r @ r)
+
+    @staticmethod
+    def _key(effects: Effects) -> bytes:
+        return pickle.dumps(effects.items)
+
+    def knows(self, effects: Effects) -> bool:
+        return self._key(effects) in self._known
+
+    def remember(self, effects: Effects, rss: float) -> None:
+        self._known[self._key(effects)] = rss
+
+    def rss(self, effects: Effects) -> float:
+        """:meth:`closed_rss`, computed once per set of effects."""
+        if not self.knows(effects):
+            self.remember(effects, self.closed_rss(effects))
+        return self._known[self._key(effects)]
 
 
 def _lengths(record: Record, signals: list[str], mask: np.ndarray | None) -> list[int]:

@@ -2,9 +2,10 @@
 
 ``"local"``: a local process pool (:func:`fmicpem.execution.backends.spawned_pool`: spawned now, one BLAS
 thread each, ending with this process, as the study executors start theirs) whose workers each receive one
-copy of the :class:`~.calibrate.Objective` at start-up. ``"dask-local"`` or a scheduler address: a Dask cluster
+copy of the :class:`~.calibrate.Objective` (and of the engine's held-out records) at start-up. ``"dask-local"`` or a scheduler address: a Dask cluster
 (:func:`fmicpem.execution.backends.dask_client`); the pickled objective is scattered to every worker once
-and unpickled there once. Either way a task carries only a candidate and the effects fixed so far. Each
+and unpickled there once. Either way a task carries only a candidate and the effects fixed so far (or, for a held-out error, the
+index of the held-out record and the effects to run it with). Each
 task is the same computation as in one process, so the results depend neither on the executor nor on the
 number of workers, provided the calling process too runs its numerical libraries single-threaded (the
 workers do: :data:`fmicpem.execution.worker.THREAD_ENV`; a multi-threaded BLAS sums in another order and
@@ -27,23 +28,27 @@ from fmicpem.diagnosis.effects import Effects
 from fmicpem.execution.backends import close_dask, dask_client, is_dask, spawned_pool, unknown_executor
 
 _OBJECTIVE: Objective | None = None
+_HELD: Sequence = ()  # the engine's held-out records (engine._HeldOut)
 _DIGEST: str | None = None  # of the pickled objective a Dask worker holds
 
 
 def _start(blob: bytes) -> None:
-    global _OBJECTIVE
-    _OBJECTIVE = pickle.loads(blob)
+    global _OBJECTIVE, _HELD
+    _OBJECTIVE, _HELD = pickle.loads(blob)
 
 
-def _task(what: str, candidate: Candidate, fixed: Effects, extra) -> tuple[object, int]:  # noqa: ANN001
-    """One screening or calibration on the worker's objective, and the replays it took."""
+def _task(what: str, candidate: Candidate | int, fixed: Effects, extra) -> tuple[object, int]:  # noqa: ANN001
+    """One screening, calibration or held-out error (``candidate`` is then the held-out record's index) on
+    the worker's copies, and the replays it took."""
+    if what == "error":
+        return _HELD[candidate].closed_rss(fixed), 0
     before = _OBJECTIVE.evaluations
     out = screen(candidate, _OBJECTIVE, fixed, extra) if what == "screen" else calibrate(candidate, _OBJECTIVE,
                                                                                          fixed, extra)
     return out, _OBJECTIVE.evaluations - before
 
 
-def _dask_task(blob: bytes, digest: str, what: str, candidate: Candidate, fixed: Effects,
+def _dask_task(blob: bytes, digest: str, what: str, candidate: Candidate | int, fixed: Effects,
                extra) -> tuple[object, int]:  # noqa: ANN001
     """:func:`_task` on a Dask worker, which unpickles the scattered objective ``blob`` once."""
     global _DIGEST
@@ -54,35 +59,40 @@ def _dask_task(blob: bytes, digest: str, what: str, candidate: Candidate, fixed:
 
 
 class Workers:
-    """``workers`` processes (>= 1) serving screenings and calibrations on ``objective``; a context manager.
-    ``executor``: "local" (a process pool), "dask-local" (a Dask LocalCluster of ``workers`` processes) or a
-    Dask scheduler address (its workers; ``workers`` is then ignored)."""
+    """``workers`` processes (>= 1) serving screenings and calibrations on ``objective`` and closed-loop
+    errors on ``held`` (the engine's held-out records); a context manager. ``executor``: "local" (a process
+    pool), "dask-local" (a Dask LocalCluster of ``workers`` processes) or a Dask scheduler address (its
+    workers; ``workers`` is then ignored)."""
 
-    def __init__(self, objective: Objective, workers: int = 1, executor: str = "local"):
+    def __init__(self, objective: Objective, workers: int = 1, executor: str = "local", held: Sequence = ()):
         if workers < 1:
             raise ValueError(f"workers must be at least 1, not {workers}")
-        self.objective, self._pool, self._dask = objective, None, None
+        self.objective, self.held, self._pool, self._dask = objective, list(held), None, None
         if executor == "local":
             if workers > 1:
-                self._pool = spawned_pool(workers, initializer=_start, initargs=(pickle.dumps(objective),))
+                self._pool = spawned_pool(workers, initializer=_start,
+                                          initargs=(pickle.dumps((objective, self.held)),))
         elif is_dask(executor):
             client, cluster = dask_client(executor, workers)
-            blob = pickle.dumps(objective)
+            blob = pickle.dumps((objective, self.held))
             self._dask = (client, cluster, client.scatter(blob, broadcast=True), hashlib.sha1(blob).hexdigest())
         else:
             raise unknown_executor(executor)
 
-    def _submit(self, what: str, candidate: Candidate, fixed: Effects, extra):  # noqa: ANN001, ANN202
+    def _submit(self, what: str, candidate: Candidate | int, fixed: Effects, extra):  # noqa: ANN001, ANN202
         if self._dask is None:
             return self._pool.submit(_task, what, candidate, fixed, extra)
         client, _, blob, digest = self._dask
         return client.submit(_dask_task, blob, digest, what, candidate, fixed, extra, pure=False)
 
-    def _map(self, what: str, candidates: Sequence[Candidate], fixed: Effects, extra) -> list:  # noqa: ANN001
+    def _map(self, what: str, tasks: Sequence[tuple[Candidate | int, Effects]], extra) -> list:  # noqa: ANN001
+        """The results of ``(candidate or held-out index, effects)`` tasks, in order."""
         if self._pool is None and self._dask is None:
+            if what == "error":
+                return [self.held[i].closed_rss(effects) for i, effects in tasks]
             run = screen if what == "screen" else calibrate
-            return [run(c, self.objective, fixed, extra) for c in candidates]
-        futures = [self._submit(what, c, fixed, extra) for c in candidates]
+            return [run(c, self.objective, fixed, extra) for c, fixed in tasks]
+        futures = [self._submit(what, c, fixed, extra) for c, fixed in tasks]
         results = []
         for future in futures:
             out, evaluations = future.result()
@@ -92,11 +102,18 @@ class Workers:
 
     def screen(self, candidates: Sequence[Candidate], fixed: Effects, rss0: float) -> list[float]:
         """:func:`~.calibrate.screen` of each candidate, in order."""
-        return self._map("screen", candidates, fixed, rss0)
+        return self._map("screen", [(c, fixed) for c in candidates], rss0)
 
     def calibrate(self, candidates: Sequence[Candidate], fixed: Effects, nuisance: Candidate | None) -> list[Fit]:
         """:func:`~.calibrate.calibrate` of each candidate, in order."""
-        return self._map("calibrate", candidates, fixed, nuisance)
+        return self._map("calibrate", [(c, fixed) for c in candidates], nuisance)
+
+    def errors(self, wanted: Sequence[tuple[int, Effects]]) -> None:
+        """Compute the closed-loop held-out errors ``(held-out index, effects)`` that the held-out records
+        do not know yet, and have them remember the results (:meth:`engine._HeldOut.remember`)."""
+        todo = list({pickle.dumps((i, e.items)): (i, e) for i, e in wanted if not self.held[i].knows(e)}.values())
+        for (i, effects), rss in zip(todo, self._map("error", todo, None)):
+            self.held[i].remember(effects, rss)
 
     def close(self) -> None:
         if self._pool is not None:
