@@ -592,6 +592,17 @@ def test_profile_adds_the_interpolated_offset():
     assert np.allclose([o[0] for o in out], [11, 11, 12, 13, 13, 13]) and np.allclose(out[2], [12, 22])
 
 
+def test_a_profile_with_one_column_per_component_offsets_each_component_by_its_own():
+    """Two columns: component 0 gets 1 -> 3, component 1 gets -1 -> 0, each linear between t = 0.1 and 0.3."""
+    spec = ArtefactSpec("profile", {"times": [0.1, 0.3], "values": [[1.0, -1.0], [3.0, 0.0]]})
+    chain = ArtefactChain.from_specs([spec])
+    chain.reset(0.1, 5, 0, "c", width=2)
+    out = np.array([chain.step(k, np.array([10.0, 20.0])) for k in range(6)])
+    assert np.allclose(out[:, 0], [11, 11, 12, 13, 13, 13]) and np.allclose(out[:, 1], [19, 19, 19.5, 20, 20, 20])
+    with pytest.raises(ArtefactError, match="values has 2 components but the signal has 3"):
+        ArtefactChain.from_specs([spec]).reset(0.1, 5, 0, "c", width=3)
+
+
 SERIES = {"gain": {"factor": [1.03, 0.97]}, "bias": {"value": [0.2, -0.1]}, "noise": {"variance": [0.5, 2.0]},
           "delay": {"duration": 0.0137}, "signal_loss": {"probability": 0.05, "rate": 8.0},
           "quantisation": {"resolution": [0.3, 0.05]}, "zoh": {"period": 0.023},

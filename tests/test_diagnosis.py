@@ -195,3 +195,58 @@ def test_drift_is_estimated_and_a_clean_record_shows_none(study, tmp_path):
     assert r_lo <= 0.2 <= r_hi and s_lo <= 0.1 <= s_hi
     clean = _objective(study, make_record(study, Effects(), tmp_path / "c.csv", seed=3, duration=30, noise=0.01))
     assert drift_fits(clean, Effects(), ["chain:actuator", "chain:sensor"]) == []
+
+
+class _TwoComponentChain:
+    """A stand-in objective for a replayed two-component chain (``chain:c``, logged ends A.x and A.y): the
+    logs are the prediction plus ``offset`` (per component) plus white noise of std ``noise`` (per component,
+    also the error scales); the replay does not wander."""
+
+    signals = ["A.x", "A.y"]
+
+    def __init__(self, offset: np.ndarray, noise: np.ndarray, dt: float, seed: int):
+        from types import SimpleNamespace
+
+        t = np.arange(len(offset)) * dt
+        self.pred = {"A.x": 5 * np.sin(0.3 * t), "A.y": 50 * np.cos(0.2 * t)}
+        white = np.random.default_rng(seed).standard_normal(offset.shape) * noise
+        logged = {s: self.pred[s] + offset[:, i] + white[:, i] for i, s in enumerate(self.signals)}
+        self.record = SimpleNamespace(signals=logged, dt=dt, time=t)
+        self.scales, self.mask = dict(zip(self.signals, noise)), None
+        self.replayer = SimpleNamespace(wander=lambda record, fixed: {s: np.zeros(len(t)) for s in self.signals})
+
+    def prediction(self, effects: Effects) -> dict:
+        return self.pred
+
+    def last_stage(self, location: str) -> list[str]:
+        return self.signals if location == "chain:c" else []
+
+    def residuals(self, effects: Effects) -> np.ndarray:
+        from fmicpem.diagnosis.effects import apply_chain
+
+        x = np.column_stack([self.pred[s] for s in self.signals])
+        y = apply_chain([e.spec() for e in effects.items], x, self.record.dt, 0, "c") if effects.items else x
+        return np.concatenate([(y[:, i] - self.record.signals[s]) / self.scales[s]
+                               for i, s in enumerate(self.signals)])
+
+
+def test_a_drift_on_a_two_component_chain_is_estimated_with_one_std_for_both():
+    """Independent drifts of both components (rate 0.1 1/s, std 2 in the signal unit, drawn by the drift
+    artefact) under white noise of 0.5 and 1.0: the fit on the two-component chain gives rate and std within
+    their 95 % intervals and within 25 % of the truth, and its realisation (a two-column profile) follows each
+    component's drift (correlation > 0.95). Without the drift nothing is found."""
+    from fmicpem.artefacts import ArtefactSpec
+    from fmicpem.diagnosis.effects import apply_chain
+    from fmicpem.diagnosis.events import drift_fits
+
+    dt, n, noise = 0.1, 8001, np.array([0.5, 1.0])
+    drift = apply_chain([ArtefactSpec("drift", {"rate": 0.1, "std": 2.0})], np.zeros((n, 2)), dt, 5, "truth")
+    (fit,) = drift_fits(_TwoComponentChain(drift, noise, dt, seed=6), Effects(), ["chain:c"])
+    (r_lo, r_hi), (s_lo, s_hi) = fit.interval
+    assert r_lo <= 0.1 <= r_hi and s_lo <= 2.0 <= s_hi, (fit.x, fit.interval)
+    assert fit.x[0] == pytest.approx(0.1, rel=0.25) and fit.x[1] == pytest.approx(2.0, rel=0.25)
+    (profile,) = fit.realisation.items
+    values = np.array(profile.params["values"])
+    assert values.shape == (n, 2)
+    assert min(np.corrcoef(values[:, i], drift[:, i])[0, 1] for i in range(2)) > 0.95
+    assert drift_fits(_TwoComponentChain(np.zeros((n, 2)), noise, dt, seed=6), Effects(), ["chain:c"]) == []

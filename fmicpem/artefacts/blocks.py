@@ -106,20 +106,25 @@ class Drift(AdditiveBlock):
 
 class Profile(AdditiveBlock):
     """``profile``: ``y_k = x_k + b(t_k)``, b linear between the samples (``times`` [s], increasing, and
-    ``values`` [signal unit]) and held outside them; the same offset on every component. Deterministic: a
-    drift's realisation estimated from a record, replayed."""
+    ``values`` [signal unit]: one per time, the same offset on every component, or one row per time with one
+    value per component) and held outside them. Deterministic: a drift's realisation estimated from a
+    record, replayed."""
 
     kind = "profile"
 
     def __init__(self, times: np.ndarray, values: np.ndarray) -> None:
-        times, values = np.atleast_1d(times), np.atleast_1d(values)
-        require(times.shape == values.shape and times.size > 0, self.kind, "values", "one per time", values)
+        times, values = np.atleast_1d(times), np.asarray(values, dtype=float)
+        values = values.reshape(len(values), -1) if values.ndim else values.reshape(1, 1)
+        require(times.ndim == 1 and times.size > 0 and values.shape[0] == times.size and np.ndim(values) == 2,
+                self.kind, "values", "one (row) per time", values)
         require(np.all(np.diff(times) > 0), self.kind, "times", "increasing", times)
         self._times, self._values = times, values
 
     def draw(self, dt: float, n_steps: int, width: int, seed: np.random.SeedSequence) -> np.ndarray:
-        b = np.interp(np.arange(n_steps + 1) * dt, self._times, self._values)
-        return np.repeat(b[:, None], width, axis=1)
+        columns = fit(self.kind, "values", self._values[0], width)
+        t = np.arange(n_steps + 1) * dt
+        b = np.column_stack([np.interp(t, self._times, self._values[:, j]) for j in range(columns.size)])
+        return np.repeat(b, width, axis=1) if columns.size == 1 else b
 
 
 class Delay(ResampleBlock):
@@ -320,19 +325,22 @@ _KINDS: dict[str, type[Block]] = {
 
 
 def _value(kind: str, name: str, value: object) -> float | np.ndarray:
-    """One parameter as a float, or (per-component parameters) a 1-D float array; finite."""
+    """One parameter as a float, or (per-component parameters, event lists) a 1-D float array, or (a
+    profile's values) a 1-D or 2-D one (one row per time); finite."""
     vector = name in PER_COMPONENT or name in EVENT_LISTS
-    rule = "a number or a sequence of numbers" if vector else "a number"
+    table = (kind, name) == ("profile", "values")
+    rule = ("a sequence of numbers or of rows" if table else
+            "a number or a sequence of numbers" if vector else "a number")
     try:
         if isinstance(value, (str, bytes, bool)):
             raise TypeError
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
         raise ArtefactError(f"{kind}: {name} must be {rule}, got {value!r}") from None
-    if arr.ndim > int(vector) or (arr.size == 0 and name not in EVENT_LISTS):
+    if arr.ndim > int(vector) + int(table) or (arr.size == 0 and name not in EVENT_LISTS):
         raise ArtefactError(f"{kind}: {name} must be {rule}, got {value!r}")
     require(np.all(np.isfinite(arr)), kind, name, "finite", arr)
-    return arr.reshape(-1) if vector else float(arr)
+    return arr if table and arr.ndim == 2 else arr.reshape(-1) if vector else float(arr)
 
 
 def make_artefact(spec: ArtefactSpec) -> Block:

@@ -20,7 +20,8 @@ drift          rate [1/s] of the first-order Markov process, std [signal unit] (
 hold           starts [s], durations [s]: given signal-loss events (one realisation, e.g. estimated
                from a record): the output freezes as in signal_loss during each event
 profile        times [s], values [signal unit]: a given additive offset, linear between the
-               samples and held outside them (one realisation of a drift, e.g. estimated)
+               samples and held outside them (one realisation of a drift, e.g. estimated);
+               values has one row per time: one value for all components, or one per component
 =============  ==========================================================================
 
 The amplitude parameters listed in :data:`PER_COMPONENT` may also be given as a sequence with one value per

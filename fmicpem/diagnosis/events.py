@@ -189,14 +189,15 @@ def _kalman(e: np.ndarray, keep: np.ndarray, a: float, q: float, r: float, smoot
 
 def drift_fits(objective, fixed, locations: list[str], margin: float = 10.0,  # noqa: ANN001
                start: tuple[float, float] | None = None) -> list:
-    """A :class:`~.calibrate.Fit` per replayed scalar chain whose residual a drift (first-order Markov bias,
-    rate and std) explains better than white noise by the BIC (likelihoods by a Kalman filter, the noise
-    variance fixed at the channel's noise level) and whose std exceeds ``WANDER_FACTOR`` times the RMS of
+    """A :class:`~.calibrate.Fit` per replayed chain whose residual a drift (first-order Markov bias, rate
+    and std, independent per component with the same std in the signal unit, as the ``drift`` artefact)
+    explains better than white noise by the BIC (likelihoods by a Kalman filter per component, the noise
+    variance fixed at each channel's noise level) and whose std exceeds ``WANDER_FACTOR`` times the RMS of
     the replay's own wander there (:meth:`~.replay.Replayer.wander`: the slow error an open-loop replay from
     noisy logs makes by itself, which would otherwise pass for a drift); its realisation is the smoothed
-    drift, replayed as a ``profile`` artefact, and found again on validation records with the fitted rate
-    and std. ``start``: (rate [1/s], std [signal unit]) to start the fit from (default: a correlation time of
-    a fifth of the record and the residual's std)."""
+    drift of each component, replayed as a ``profile`` artefact, and found again on validation records with
+    the fitted rate and std. ``start``: (rate [1/s], std [signal unit]) to start the fit from (default: a
+    correlation time of a fifth of the record and the residual's std)."""
     from scipy import optimize
 
     from fmicpem.diagnosis.calibrate import Fit
@@ -208,59 +209,69 @@ def drift_fits(objective, fixed, locations: list[str], margin: float = 10.0,  # 
     wander = None
     for location in locations:
         signals = objective.last_stage(location)
-        if len(signals) != 1 or location.startswith("output:"):
+        if not signals or location.startswith("output:"):
             continue  # a logged FMU output replayed open loop wanders by itself (integrated input noise)
-        (s,) = signals
         if wander is None:
             wander = objective.replayer.wander(objective.record, fixed)
-        scale = objective.scales[s]
+        scales = np.array([objective.scales[s] for s in signals])
+        unit = scales[0]  # the std is fitted in units of the first signal's error scale
+        ratio = unit / scales  # that unit in each signal's units
 
-        def parts(record: Record, pred: dict, mask: np.ndarray | None, s=s, scale=scale):  # noqa: ANN202
-            m = record.signals[s]
-            keep = np.isfinite(m) & (True if mask is None else mask)
-            return np.where(keep, (m - pred[s]) / scale, 0.0), keep, (noise_level(m, dt) / scale) ** 2
+        def parts(record: Record, pred: dict, mask: np.ndarray | None, signals=signals, scales=scales):  # noqa: ANN202
+            """Per component: scaled residual (0 where not kept), kept samples, scaled noise variance."""
+            out = []
+            for s, scale in zip(signals, scales):
+                m = record.signals[s]
+                keep = np.isfinite(m) & (True if mask is None else mask)
+                out.append((np.where(keep, (m - pred[s]) / scale, 0.0), keep, (noise_level(m, dt) / scale) ** 2))
+            return out
 
-        e, keep, r = parts(objective.record, prediction, objective.mask)
-        if not r > 0:
+        components = parts(objective.record, prediction, objective.mask)
+        if not all(r > 0 for _, _, r in components):
             continue
-        null = float(-0.5 * np.sum(keep * (np.log(2 * np.pi * r) + e ** 2 / r)))
+        null = float(sum(-0.5 * np.sum(keep * (np.log(2 * np.pi * r) + e ** 2 / r)) for e, keep, r in components))
+        n_samples = len(components[0][0])
+        slowest, fastest = np.log(0.1 / (n_samples * dt)), np.log(MAX_DRIFT_RATE_STEPS / dt)
 
-        slowest, fastest = np.log(0.1 / (len(e) * dt)), np.log(MAX_DRIFT_RATE_STEPS / dt)
-
-        def cost(z: np.ndarray) -> float:
+        def cost(z: np.ndarray, components=components, ratio=ratio) -> float:
             z = np.array([np.clip(z[0], slowest, fastest), z[1]])  # a drift is slow: rate <= 0.1 / dt
             a, std2 = np.exp(-np.exp(z[0]) * dt), np.exp(2 * z[1])
-            return -_kalman(e, keep, a, std2 * (1 - a * a), r)[0]
+            return -sum(_kalman(e, keep, a, std2 * g * g * (1 - a * a), r)[0]
+                        for (e, keep, r), g in zip(components, ratio))
 
-        duration = len(e) * dt
-        z0 = np.array([np.log(1 / duration * 5), np.log(max(np.std(e[keep]), np.sqrt(r)))] if start is None
-                      else [np.log(start[0]), np.log(start[1] / scale)])
+        duration = n_samples * dt
+        spread = np.concatenate([e[keep] / g for (e, keep, _), g in zip(components, ratio)])
+        z0 = np.array([np.log(1 / duration * 5), np.log(max(np.std(spread), np.sqrt(components[0][2])))]
+                      if start is None else [np.log(start[0]), np.log(start[1] / unit)])
         best = optimize.minimize(cost, z0, method="Nelder-Mead", options={"xatol": 1e-3, "fatol": 1e-2})
-        n = int(keep.sum())
+        n = int(sum(keep.sum() for _, keep, _ in components))
         d_bic = float(2 * (best.fun + null) + 2 * np.log(n))
         if not d_bic < -margin:
             continue
         best.x[0] = np.clip(best.x[0], slowest, fastest)
         rate, std = float(np.exp(best.x[0])), float(np.exp(best.x[1]))
-        floor = float(np.sqrt(np.mean(wander[s][keep] ** 2))) / scale
+        floor = float(np.sqrt(np.mean(np.concatenate([(wander[s][keep] / unit) ** 2
+                                                      for s, (_, keep, _) in zip(signals, components)]))))
         if not std > WANDER_FACTOR * floor:
             continue  # no larger than the replay's own wander: not evidence of a drift
 
         def realise(record: Record, pred: dict, mask: np.ndarray | None, rate=rate, std=std, parts=parts,
-                    location=location, scale=scale) -> Effects:
-            e, keep, r = parts(record, pred, mask)
+                    location=location, scales=scales, ratio=ratio) -> Effects:
             a = np.exp(-rate * dt)
-            profile = _kalman(e, keep, a, std * std * (1 - a * a), r, smooth=True)[1] * scale
-            times = np.arange(len(e)) * record.dt
-            return Effects([Effect("profile", location, {"times": times.tolist(), "values": profile.tolist()})])
+            profile = np.column_stack([
+                _kalman(e, keep, a, (std * g) ** 2 * (1 - a * a), r, smooth=True)[1] * scale
+                for (e, keep, r), g, scale in zip(parts(record, pred, mask), ratio, scales)])
+            times = np.arange(len(profile)) * record.dt
+            values = profile[:, 0] if profile.shape[1] == 1 else profile
+            return Effects([Effect("profile", location, {"times": times.tolist(), "values": values.tolist()})])
 
         realisation = realise(objective.record, prediction, objective.mask)
         candidate = Candidate("drift", location, ("rate", "std"), (0.0, 0.0), (np.inf, np.inf), None, ())
         residual = objective.residuals(fixed + realisation)
-        fit = Fit(candidate, np.array([rate, std * scale]), float(residual @ residual), residual, None,
+        fit = Fit(candidate, np.array([rate, std * unit]), float(residual @ residual), residual, None,
                   realisation=realisation, realise=realise)
         fit.delta_bic = d_bic
-        fit.interval = _log_interval(cost, best.x, np.array([rate, std * scale]))
+        fit.interval = _log_interval(cost, best.x, np.array([rate, std * unit]))
         fits.append(fit)
     return fits
 
