@@ -30,8 +30,8 @@ STOCHASTIC = {
     "noise": "white noise only adds variance: it cannot reduce a residual and is part of the null model",
     "signal_loss": "looked for as hold events only where the cut replay predicts the logged output "
                    "(a replayed chain or a logged output; fmicpem.diagnosis.events)",
-    "drift": "looked for (as a last resort, when no other effect is significant) only on replayed scalar "
-             "chains: an FMU output replayed open loop from logged inputs wanders by itself",
+    "drift": "looked for (as a last resort, when no other effect is significant) only on replayed chains: "
+             "an FMU output replayed open loop from logged inputs wanders by itself",
 }
 
 
