@@ -126,6 +126,8 @@ class Diagnosis:
         self._cut_base = objective.base
         held = [_HeldOut(rep, v, sc, None) for v in self.validation] or [_HeldOut(rep, record, sc, held_mask,
                                                                                     objective.base)]
+        for h in held:  # the model as given: its closed-loop replays are already there
+            h.remember(Effects(), h.rss_of(before[h.record.key]))
         closed = _ClosedLoopGap(rep, record, cal_mask)
         gap_now = gap_nominal = closed.of(before[record.key])
         refused: list[dict] = []
@@ -380,6 +382,10 @@ class _HeldOut:
             prediction = self.replayer.closed_loop(self.record, effects)
         except Exception:  # noqa: BLE001 - a failed run explains nothing
             return float("inf")
+        return self.rss_of(prediction)
+
+    def rss_of(self, prediction: Prediction) -> float:
+        """The RSS of a closed-loop ``prediction`` of this record on the held-out samples."""
         r = residuals(self.record, prediction, self.replayer.compared, self.scales, self.mask)
         return float(r @ r)
 
