@@ -33,6 +33,30 @@ def _trial(delta_bic: float, held_out: float) -> Trial:
     return Trial(0, [], _row(delta_bic, held_out))
 
 
+def test_the_ambiguity_reason_names_what_separates_two_close_calls():
+    """Stub signatures on the cut replay: a copy of the chosen effect's (correlation 1) with a held-out error
+    far from it is separated by the closed loop; one with a tied held-out error is not separable by this
+    excitation; an orthogonal one with a distinct held-out error was decided by the held-out error."""
+    from fmicpem.diagnosis.effects import Effect
+    from fmicpem.diagnosis.engine import _ambiguities
+
+    signature = {"a": np.array([1.0, 2.0, 0.0]), "b": np.array([2.0, 4.0, 0.0]), "c": np.array([0.0, 0.0, 3.0])}
+    objective = SimpleNamespace(residuals=lambda effects: sum((signature[e.kind] for e in effects.items),
+                                                              np.zeros(3)))
+
+    def row(kind: str, held_out: float) -> dict:
+        fit = SimpleNamespace(effects=Effects([Effect(kind, "chain:x")]),
+                              candidate=SimpleNamespace(label=f"{kind} at chain:x"))
+        return {"fit": fit, "held_out": held_out, "delta_bic": -100.0}
+
+    chosen = row("a", 0.5)
+    reasons = [a["reason"] for a in _ambiguities(chosen, [chosen, row("b", 0.9), row("b", 0.505), row("c", 0.9)],
+                                                 objective, Effects())]
+    assert reasons[0].startswith("the cut replay cannot separate them") and "held-out error does: 0.5 vs 0.9" in reasons[0]
+    assert reasons[1].startswith("the excitation cannot separate them: their held-out errors are 0.5 vs 0.505")
+    assert reasons[2].startswith("delta BIC") and "the held-out error decided" in reasons[2]
+
+
 def test_close_call_rule_drops_what_does_not_pay_for_itself():
     """Within the BIC margin or a held-out tie, the held-out error decides; tied there, the set without the
     effect (fewer parameters) is kept."""

@@ -441,10 +441,13 @@ def _ambiguities(chosen: dict, close: list[dict], objective: Objective, fixed: E
         corr = float(signature @ s2 / (np.linalg.norm(signature) * np.linalg.norm(s2) + 1e-300))
         same_held = abs(other["held_out"] - chosen["held_out"]) <= HELD_OUT_TIE * max(chosen["held_out"], 1e-12)
         labels = [chosen["fit"].candidate.label, other["fit"].candidate.label]
-        if corr > COLLINEAR or same_held:
-            reason = (f"the excitation cannot separate them: their effects on the signals correlate at {corr:.6g}"
-                      f" and their held-out errors are {chosen['held_out']:.3g} vs {other['held_out']:.3g}; a "
-                      "record with more bandwidth would")
+        held_out = f"{chosen['held_out']:.3g} vs {other['held_out']:.3g}"
+        if same_held:
+            reason = (f"the excitation cannot separate them: their held-out errors are {held_out} and their effects "
+                      f"on the signals correlate at {corr:.6g}; a record with more bandwidth would")
+        elif corr > COLLINEAR:
+            reason = (f"the cut replay cannot separate them (their effects on the signals correlate at {corr:.6g}); "
+                      f"the closed loop's held-out error does: {held_out}")
         else:
             reason = (f"delta BIC {chosen['delta_bic']:.1f} vs {other['delta_bic']:.1f} (within {BIC_MARGIN:g}); "
                       f"the held-out error decided: {chosen['held_out']:.3g} vs {other['held_out']:.3g}")
