@@ -133,6 +133,21 @@ def test_expected_errors_are_one_line_with_exit_status_2(capsys, argv, message):
     assert err.count("\n") == 1 and message in err and err.startswith(f"fmicpem {argv[0]}: error: ")
 
 
+def test_a_numerical_failure_keeps_its_traceback(monkeypatch):
+    """numpy's LinAlgError is a ValueError, but it is a failure inside fmicpem, not bad input: main lets it
+    through (a traceback) instead of printing one line."""
+    import numpy as np
+
+    import fmicpem.cli.info as info
+
+    def fail(args):  # noqa: ANN001, ANN202
+        raise np.linalg.LinAlgError("Matrix is not positive definite")
+
+    monkeypatch.setattr(info, "run", fail)
+    with pytest.raises(np.linalg.LinAlgError):
+        main(["info", str(STUDY)])
+
+
 def test_a_study_file_error_names_file_and_field_through_the_cli(tmp_path, capsys):
     """A theta on an unknown chain: 'fmicpem evaluate: error: FILE: theta[1].chain: no chain ...', exit 2."""
     text = STUDY.read_text().replace('system = "system.ssd"', f'system = "{SYSTEM}"')

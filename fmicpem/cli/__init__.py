@@ -28,6 +28,13 @@ def _expected_errors() -> tuple[type[BaseException], ...]:
     return (CLIError, FMUError, BuildError, SystemDescriptionError, ArtefactError, FileNotFoundError, ValueError)
 
 
+def _internal(exc: BaseException) -> bool:
+    """A numerical failure inside fmicpem (numpy's LinAlgError is a ValueError), not bad input: it keeps its
+    traceback, which the one-line message would lose."""
+    linalg = sys.modules.get("numpy.linalg")
+    return linalg is not None and isinstance(exc, linalg.LinAlgError)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="fmicpem", description="Fidelity analysis of hybrid tests with FMUs.")
     parser.add_argument("--version", action="version", version=f"fmicpem {__import__('fmicpem').__version__}")
@@ -48,6 +55,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except _expected_errors() as exc:
+        if _internal(exc):
+            raise
         print(f"fmicpem {args.command}: error: {exc}".splitlines()[0], file=sys.stderr)
         return 2
     except KeyboardInterrupt:

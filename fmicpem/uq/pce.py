@@ -63,7 +63,13 @@ class PolynomialBasis:
     transformation of the PCE and the univariate orthonormal families by their three-term recurrences
     P_{k+1}(u) = (a_k u + b_k) P_k(u) + c_k P_{k-1}(u) (as OpenTURNS defines them; several times faster than
     evaluating the OpenTURNS functions one by one). T is applied in numpy when it is affine in every
-    component (Normal -> N(0, 1), Uniform -> U(-1, 1), ...: checked at five quantiles of each marginal)."""
+    component (Normal -> N(0, 1), Uniform -> U(-1, 1), ...: checked at five quantiles of each marginal).
+
+    The recurrences are those of the standard variable u, while a family's polynomials may take another
+    one: OpenTURNS 1.28 builds the family of a N(1, 0.1) marginal in the physical variable (its P_1 is
+    10 x - 10) with T the identity, where 1.27 mapped x to u in T. So u is recovered from the family's own
+    P_1 = c_1 v + c_0 (v: the variable the family takes) and the recurrence's P_1 = a u + b:
+    u = (c_1 v + c_0 - b) / a, which is the identity where the two agree."""
 
     def __init__(self, transformation: ot.Function, distribution: ot.Distribution,
                  families: Sequence[ot.OrthogonalUniVariatePolynomialFamily], multi_indices: np.ndarray):
@@ -71,6 +77,7 @@ class PolynomialBasis:
         self.multi_indices = np.asarray(multi_indices, dtype=int).reshape(-1, len(families))
         self._recurrences = [np.array([list(fam.getRecurrenceCoefficients(k)) for k in range(deg)]).reshape(-1, 3)
                              for fam, deg in zip(families, self.multi_indices.max(axis=0, initial=0))]
+        self._standard = [_standard_variable(fam, rec) for fam, rec in zip(families, self._recurrences)]
         probes = to_physical(np.repeat([[1e-3], [0.1], [0.5], [0.9], [1 - 1e-3]], len(families), axis=1),
                              distribution)
         U = np.asarray(transformation(probes))
@@ -90,13 +97,27 @@ class PolynomialBasis:
         for i, rec in enumerate(self._recurrences):
             if len(rec) == 0:
                 continue
+            scale, shift = self._standard[i]
+            u = U[:, i] * scale + shift
             P = np.empty((len(rec) + 1, len(U)))
             P[0] = 1.0
-            P[1] = rec[0, 0] * U[:, i] + rec[0, 1]
+            P[1] = rec[0, 0] * u + rec[0, 1]
             for k in range(1, len(rec)):
-                P[k + 1] = (rec[k, 0] * U[:, i] + rec[k, 1]) * P[k] + rec[k, 2] * P[k - 1]
+                P[k + 1] = (rec[k, 0] * u + rec[k, 1]) * P[k] + rec[k, 2] * P[k - 1]
             out *= P[self.multi_indices[:, i]].T
         return out
+
+
+def _standard_variable(family: ot.OrthogonalUniVariatePolynomialFamily, recurrence: np.ndarray) -> tuple[float, float]:
+    """(scale, shift) with u = scale v + shift, u the variable of the ``recurrence`` coefficients and v the one
+    the ``family``'s polynomials take (see :class:`PolynomialBasis`); (1, 0) for a family used at degree 0."""
+    if len(recurrence) == 0:
+        return 1.0, 0.0
+    c = np.asarray(family.build(1).getCoefficients(), dtype=float)
+    a, b = recurrence[0, 0], recurrence[0, 1]
+    if np.isclose(c[1], a, rtol=1e-13, atol=0) and np.isclose(c[0], b, rtol=0, atol=1e-13 * abs(a)):
+        return 1.0, 0.0  # the family takes u itself (OpenTURNS <= 1.27): keep the arithmetic exact
+    return float(c[1] / a), float((c[0] - b) / a)
 
 
 @dataclass(frozen=True)

@@ -69,8 +69,12 @@ class KrigingPredictor:
         self._linv_t = np.ascontiguousarray(linv.T)
         li_f = linv @ F
         self._kinv_f = linv.T @ li_f  # K^-1 F
-        lg = np.linalg.cholesky(li_f.T @ li_f)  # F^T K^-1 F = Lg Lg^T
-        self._lginv_t = np.ascontiguousarray(sla.solve_triangular(lg, np.eye(len(lg)), lower=True).T)
+        # (F^T K^-1 F)^-1 = V S^-2 V^T from the SVD L^-1 F = U S V^T, without forming F^T K^-1 F: a large
+        # trend basis (a sparse PCE of a hundred terms) makes that product singular to rounding, and its
+        # Cholesky factor fails. Directions with singular values below rounding are left out (pseudo-inverse).
+        _, sv, vt = np.linalg.svd(li_f, full_matrices=False)
+        keep = sv > sv[0] * max(li_f.shape) * np.finfo(float).eps
+        self._lginv_t = np.ascontiguousarray(vt[keep].T / sv[keep])
 
     @property
     def block_size(self) -> int:
@@ -84,7 +88,7 @@ class KrigingPredictor:
         k = s2 * matern52(Xc, self.X, self.scale)
         mean = Fx @ self.beta + k @ self._alpha
         V = k @ self._linv_t  # simple-Kriging part: s2 - |L^-1 k|^2
-        w = (k @ self._kinv_f - Fx) @ self._lginv_t  # trend part: u^T (F^T K^-1 F)^-1 u
+        w = (k @ self._kinv_f - Fx) @ self._lginv_t  # trend part: u^T (F^T K^-1 F)^-1 u = |u V S^-1|^2
         var = s2 - np.einsum("ij,ij->i", V, V) + np.einsum("ij,ij->i", w, w)
         return mean, np.sqrt(np.maximum(var, 0.0))
 
