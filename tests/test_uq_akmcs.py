@@ -293,3 +293,27 @@ def test_journal_mismatch_recomputes_from_that_step_with_a_warning(tmp_path, fit
         result = run(shifted, calls, journal=AKMCSJournal(path), **options)
     calls = []
     assert same(result, run(shifted, calls, **options))
+
+
+BASIS_SCRIPT = """
+import numpy as np, openturns as ot
+from fmicpem.uq.akmcs import AKMCS
+from fmicpem.uq.limit_state import LimitState
+from fmicpem.uq.pce import SparsePCE
+from fmicpem.uq.pck import PCK
+D = ot.JointDistribution([ot.Normal(1, 0.1), ot.Uniform(0, 2)])
+ak = AKMCS(D, LimitState(0.8, "below"), pck=PCK(D, pce=SparsePCE(D)), seed=4)
+print(ak._basis(np.zeros((3, 2)), np.arange(3.0), 16)["settings"])
+"""
+
+
+def test_a_journal_step_basis_is_the_same_in_another_process():
+    """The settings hash of an AK-MCS step (what a resumed analysis compares before replaying the step)
+    describes the PC-Kriging and PCE settings without memory addresses: two fresh processes give the same
+    hash. (OpenTURNS 1.28's repr of its polynomial factories holds one, and a resume refitted every step.)"""
+    import subprocess
+    import sys
+
+    hashes = {subprocess.run([sys.executable, "-c", BASIS_SCRIPT], capture_output=True, text=True,
+                             check=True).stdout.strip() for _ in range(2)}
+    assert len(hashes) == 1 and len(hashes.pop()) == 16

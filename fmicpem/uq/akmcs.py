@@ -230,13 +230,19 @@ def _predict_block(predictor: bytes, X: np.ndarray) -> tuple[np.ndarray, np.ndar
 
 
 def describe(value: object) -> object:
-    """A JSON-able description of ``value`` with exact floats: dataclasses field by field, OpenTURNS
-    distributions by their marginals' class names and parameters, anything else by its repr."""
+    """A JSON-able description of ``value`` with exact floats: dataclasses by their constructor's fields,
+    OpenTURNS distributions by their marginals' class names and parameters, other OpenTURNS objects by their
+    own text (their repr is SWIG's, with a memory address, in OpenTURNS 1.28), lists item by item, anything
+    else by its repr. The same settings give the same description in any process."""
     if isinstance(value, (ot.Distribution, ot.DistributionImplementation)):
         marginals = (value.getMarginal(i).getImplementation() for i in range(value.getDimension()))
         return [[m.getClassName(), list(m.getParameter())] for m in marginals]
     if is_dataclass(value):
-        return {f.name: describe(getattr(value, f.name)) for f in fields(value)}
+        return {f.name: describe(getattr(value, f.name)) for f in fields(value) if f.init}
+    if isinstance(value, (list, tuple)):
+        return [describe(v) for v in value]
+    if type(value).__module__.startswith("openturns"):
+        return str(value)
     return repr(value)
 
 
