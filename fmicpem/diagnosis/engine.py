@@ -25,9 +25,9 @@ Decision rules (all stated in the report):
   so far. One that raises it, or whose closed-loop run fails, is refused (``refused`` in the summary, with
   both gaps) and the choice is made again among the other significant candidates. When every significant
   candidate is refused, the next shortlist of the screening (without the candidates calibrated since the
-  last selection) is calibrated, up to ``FURTHER_SHORTLISTS`` times; so it is before the first selection
-  when some candidate beat the BIC margin but not the held-out rule (the shortlist ranks by the
-  calibration fit, which an effect that fits the logged noise wins);
+  last selection) is calibrated, up to ``FURTHER_SHORTLISTS`` times in a row. The same happens before the
+  first selection when some candidate beat the BIC margin but not the held-out rule (the shortlist ranks
+  by the calibration fit, which an effect that fits the logged noise can win);
 - effects are added one at a time (each on top of those already selected) until no candidate is
   significant or ``MAX_EFFECTS`` are selected; nothing significant gives the verdict "no significant gap";
 - then backward elimination (:mod:`.stepwise`): each selected effect is re-fitted on top of the others
