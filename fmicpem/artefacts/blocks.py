@@ -115,8 +115,8 @@ class Profile(AdditiveBlock):
     def __init__(self, times: np.ndarray, values: np.ndarray) -> None:
         times, values = np.atleast_1d(times), np.asarray(values, dtype=float)
         values = values.reshape(len(values), -1) if values.ndim else values.reshape(1, 1)
-        require(times.ndim == 1 and times.size > 0 and values.shape[0] == times.size and np.ndim(values) == 2,
-                self.kind, "values", "one (row) per time", values)
+        require(times.ndim == 1 and times.size > 0 and values.shape[0] == times.size, self.kind, "values",
+                "one (row) per time", values)
         require(np.all(np.diff(times) > 0), self.kind, "times", "increasing", times)
         self._times, self._values = times, values
 

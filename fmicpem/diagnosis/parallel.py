@@ -2,14 +2,15 @@
 
 ``"local"``: a local process pool (:func:`fmicpem.execution.backends.spawned_pool`: spawned now, one BLAS
 thread each, ending with this process, as the study executors start theirs) whose workers each receive one
-copy of the :class:`~.calibrate.Objective` (and of the engine's held-out records) at start-up. ``"dask-local"`` or a scheduler address: a Dask cluster
-(:func:`fmicpem.execution.backends.dask_client`); the pickled objective is scattered to every worker once
-and unpickled there once. Either way a task carries only a candidate and the effects fixed so far (or, for a held-out error, the
-index of the held-out record and the effects to run it with). Each
-task is the same computation as in one process, so the results depend neither on the executor nor on the
-number of workers, provided the calling process too runs its numerical libraries single-threaded (the
-workers do: :data:`fmicpem.execution.worker.THREAD_ENV`; a multi-threaded BLAS sums in another order and
-changes the last digits). With one local worker everything runs in the calling process.
+copy of the :class:`~.calibrate.Objective` and of the engine's held-out records at start-up.
+``"dask-local"`` or a scheduler address: a Dask cluster (:func:`fmicpem.execution.backends.dask_client`);
+the pickled objective and records are scattered to every worker once and unpickled there once. Either way
+a task carries only a candidate and the effects fixed so far (for a held-out error: the index of the
+held-out record and the effects to run it with). Each task is the same computation as in one process, so
+the results depend neither on the executor nor on the number of workers, provided the calling process too
+runs its numerical libraries single-threaded (the workers do: :data:`fmicpem.execution.worker.THREAD_ENV`;
+a multi-threaded BLAS sums in another order and changes the last digits). With one local worker
+everything runs in the calling process.
 
 Set ``OMP_NUM_THREADS=1`` before OpenTURNS is imported in a process that uses several workers (every ``fmicpem``
 command does, :func:`fmicpem.cli.main`): its OpenMP threads spin in the waiting process and, on a 2-core machine, took
