@@ -401,9 +401,10 @@ class _HeldOut:
 
     def rss(self, effects: Effects) -> float:
         """:meth:`closed_rss`, computed once per set of effects."""
-        if not self.knows(effects):
-            self.remember(effects, self.closed_rss(effects))
-        return self._known[self._key(effects)]
+        key = self._key(effects)
+        if key not in self._known:
+            self._known[key] = self.closed_rss(effects)
+        return self._known[key]
 
 
 def _lengths(record: Record, signals: list[str], mask: np.ndarray | None) -> list[int]:
