@@ -16,6 +16,7 @@ from fmicpem.diagnosis.calibrate import Objective, calibrate
 from fmicpem.diagnosis.candidates import artefact_candidates
 from fmicpem.diagnosis.effects import Effect, Effects
 from fmicpem.diagnosis.engine import Diagnosis
+from fmicpem.diagnosis.parallel import Workers
 from fmicpem.diagnosis.records import RecordError, denoise, read_record
 from fmicpem.diagnosis.replay import Replayer, residuals, scales
 from fmicpem.diagnosis.setup import read_setup
@@ -165,9 +166,12 @@ def _objective(study, path: Path) -> Objective:
 
 def test_signal_loss_events_are_found_and_their_parameters_estimated(study, tmp_path):
     """A withheld loss process on the actuator (0.5 % per 5 ms step, mean 0.1 s): hold events are found on
-    the actuator chain only, they explain most of its residual, and the process parameters come out within
-    their intervals (the realisation has about 30 losses, so the intervals are wide)."""
-    from fmicpem.diagnosis.events import signal_loss_fits
+    the actuator chain only and explain most of its residual. The search misses short losses, so the
+    events as found undercount the process; the indirect inference on closed-loop simulated records
+    (LossProcess) corrects that: both parameters come out within their 95 % intervals and within 30 %
+    (a 30 s record has about 20 detectable losses), and its simulations give the same numbers on 2
+    workers as in this process."""
+    from fmicpem.diagnosis.events import LossProcess, signal_loss_fits
 
     loss = Effect("signal_loss", "chain:actuator", {"probability": 0.005, "rate": 10.0})
     objective = _objective(study, make_record(study, Effects([loss]), tmp_path / "r.csv", seed=1, duration=30,
@@ -177,8 +181,16 @@ def test_signal_loss_events_are_found_and_their_parameters_estimated(study, tmp_
     assert fit.candidate.location == "chain:actuator", [(f.candidate.location, f.events) for f in fits]
     assert fit.events >= 8 and fit.rss < 0.5 * objective.rss(Effects())
     assert all(f.events <= 2 for f in fits if f is not fit), [(f.candidate.location, f.events) for f in fits]
-    (p_lo, p_hi), (r_lo, r_hi) = fit.interval
-    assert p_lo <= 0.005 <= p_hi and r_lo <= 10.0 <= r_hi
+    assert fit.x[0] < 0.8 * 0.005, fit.x  # as found: losses missed, so fewer per step than the process has
+    process = LossProcess(objective, Effects(), fit, seed=0)
+    estimate = process.run()
+    for name, true in (("probability", 0.005), ("rate", 10.0)):
+        value = estimate[name]
+        assert value["low"] <= true <= value["high"] and abs(value["value"] / true - 1) < 0.3, (name, value)
+    theta = np.log([estimate["probability"]["value"], estimate["rate"]["value"]])
+    with Workers(objective, workers=2) as workers:  # the simulations give the same numbers on 2 workers
+        twin = LossProcess(objective, Effects(), fit, seed=0, simulate=workers.simulate_losses)
+        assert np.array_equal(twin.statistics(theta), process.statistics(theta))
 
 
 def test_drift_is_estimated_and_a_clean_record_shows_none(study, tmp_path):

@@ -76,6 +76,7 @@ class Fit:
     realise: Callable[[Record, Prediction, np.ndarray | None], Effects] | None = None  # ... in another record
     events: int = 0  # number of random events in the realisation (each costs 2 parameters in the BIC)
     delta_bic: float | None = None  # set by random effects whose criterion comes from their own likelihood
+    note: str = ""  # how a random effect's parameters were obtained (the report's note)
 
     @property
     def n_parameters(self) -> int:

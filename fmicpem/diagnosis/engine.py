@@ -51,7 +51,7 @@ import numpy as np
 from fmicpem.diagnosis.calibrate import Fit, Objective, calibrate, delta_bic, effective_size, intervals
 from fmicpem.diagnosis.candidates import Library, library, places
 from fmicpem.diagnosis.effects import Effects
-from fmicpem.diagnosis.events import drift_fits, signal_loss_fits
+from fmicpem.diagnosis.events import LossProcess, drift_fits, signal_loss_fits
 from fmicpem.diagnosis.output import localisation
 from fmicpem.diagnosis.parallel import Workers
 from fmicpem.diagnosis.records import Record, read_record
@@ -206,18 +206,21 @@ class Diagnosis:
                     lib.nuisance = dataclasses.replace(lib.nuisance, identity=x, starts=(x,))
                 rss_now, held_now = chosen["fit"].rss, sum(h.rss(h.fixed) for h in held)
                 self.progress(f"selected {chosen['fit'].candidate.label} (delta BIC {chosen['delta_bic']:.1f})")
-        forward = [f.candidate.label for f in selected]
-        chosen_rows, pruned = [], []
-        if selected:
-            self.progress(f"backward elimination of {' + '.join(forward)}")
-            forward_fits, forward_fixed = list(selected), fixed
-            backward = Backward(objective, held, self._row, lengths)
-            selected, chosen_rows, pruned = backward.run(selected)
-            fixed = sum((f.effects for f in selected), Effects())
-            if pruned and closed.of(rep.closed_loop(record, fixed)) >= gap_nominal:
-                self.progress("the pruned set does not lower the closed-loop gap: the forward selection is kept")
-                selected, fixed, pruned, chosen_rows = forward_fits, forward_fixed, [], forward_rows
-                backward.realise_held(selected)
+            forward = [f.candidate.label for f in selected]
+            chosen_rows, pruned = [], []
+            if selected:
+                self.progress(f"backward elimination of {' + '.join(forward)}")
+                forward_fits, forward_fixed = list(selected), fixed
+                backward = Backward(objective, held, self._row, lengths)
+                selected, chosen_rows, pruned = backward.run(selected)
+                fixed = sum((f.effects for f in selected), Effects())
+                if pruned and closed.of(rep.closed_loop(record, fixed)) >= gap_nominal:
+                    self.progress("the pruned set does not lower the closed-loop gap: the forward selection is kept")
+                    selected, fixed, pruned, chosen_rows = forward_fits, forward_fixed, [], forward_rows
+                    backward.realise_held(selected)
+            for f in selected:
+                if f.candidate.kind == "signal_loss":
+                    self._estimate_loss(workers, f, sum((g.effects for g in selected if g is not f), Effects()))
         self.progress("replaying the model with the selected effects")
         realised = {record.key: fixed} | ({h.record.key: h.fixed for h in held} if self.validation else {})
         after = {r.key: rep.closed_loop(r, realised[r.key]) for r in [record, *self.validation]} if selected else {}
@@ -227,6 +230,22 @@ class Diagnosis:
         summary["timings"] = {"total_s": time.perf_counter() - started, "evaluations": objective.evaluations}
         return DiagnosisResult(summary, selected, first_fits, predictions, [record, *self.validation], self.setup,
                                rep, held_mask)
+
+    def _estimate_loss(self, workers: Workers, fit: Fit, others: Effects) -> None:
+        """The loss process behind a selected signal loss (:class:`~.events.LossProcess`, its simulations on
+        ``workers``) as its parameters."""
+        seed = self.study.settings.seed
+        self.progress(f"estimating the loss process of {fit.candidate.label} on simulated records")
+        process = LossProcess(workers.objective, others, fit, seed, workers.simulate_losses)
+        p = process.run()
+        if p is None:
+            fit.note += f"; the {process.runs} simulated records could not correct them (their statistics did not " \
+                        "change with the parameters)"
+            return
+        fit.x = np.array([p[n]["value"] for n in fit.candidate.names])
+        fit.interval = np.array([[p[n]["low"], p[n]["high"]] for n in fit.candidate.names])
+        fit.note = (f"{fit.events} loss events found in the calibration record; probability and rate from "
+                    f"{process.runs} closed-loop simulated records (indirect inference, seed {seed})")
 
     @staticmethod
     def _row(f: Fit, held: list[_HeldOut], rss_now: float, held_now: float, n_eff: float) -> dict:
@@ -420,8 +439,7 @@ def _candidate_row(row: dict, rank: int) -> dict:
             "delta_bic": row["delta_bic"], "gap_removed": row["gap_removed"],
             "held_out_ratio": row["held_out"], "n_eff": row["n_eff"], "rank": rank, "rss": f.rss,
             "evaluations": f.evaluations, "score": row["gap_removed"],
-            "note": (f"{f.events} loss events found in the calibration record" if f.events else
-                     "realisation: the smoothed drift" if f.candidate.kind == "drift" else ""),
+            "note": f.note,
             "refit": ({} if f.nuisance is None else
                       {n: float(v) for n, v in zip(f.nuisance.names, f.nuisance_x)})}
 

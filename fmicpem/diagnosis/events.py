@@ -6,20 +6,30 @@ staying near the predicted value at s - 1 while the prediction moves on. :func:`
 events greedily: the (start, length) pair whose hold lowers the residual sum of squares most, accepted
 while that gain exceeds the information criterion's price of two parameters per event, ``(2 ln n +
 margin) sigma^2`` with sigma the channels' noise level (:func:`~.records.noise_level`). The realisation is
-replayed as a deterministic ``hold`` artefact; the rate of occurrence and the mean duration it implies are
-the signal-loss parameters (``probability`` per step, ``rate`` = 1 / mean duration) with binomial and
-exponential 95 % intervals. On a validation record the events are found again (they are random), with
-the same rule.
+replayed as a deterministic ``hold`` artefact; on a validation record the events are found again (they are
+random), with the same rule.
+
+The search misses short losses and those while the signal hardly moves, and the closed loop makes a loss
+easier to see (the command runs away from the held value). So the events found are not a fair sample of
+the loss process: its parameters (``probability`` per step, ``rate`` = 1 / mean duration) are estimated
+for a selected loss by :class:`LossProcess`, which runs the same search on records simulated by the
+closed loop with losses drawn at trial parameters (indirect inference). A candidate that is not selected
+reports the parameters as found (events per step, 1 / mean found duration).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
+from fmicpem.artefacts.blocks import SignalLoss
+from fmicpem.diagnosis.calibrate import Fit, Objective
+from fmicpem.diagnosis.candidates import Candidate
 from fmicpem.diagnosis.effects import Effect, Effects
 from fmicpem.diagnosis.records import Record, noise_level
+from fmicpem.diagnosis.replay import Prediction
 
 MAX_HOLD = 2.0  # longest loss looked for [s]
 MAX_DRIFT_RATE_STEPS = 0.1  # the fastest drift looked for decorrelates in ten steps (rate 0.1 / dt)
@@ -27,10 +37,15 @@ WANDER_FACTOR = 3.0  # a drift must be this many times larger than the replay's 
 MAX_STEPS = 400  # ... and in steps (bounds the memory of the search: n x MAX_STEPS floats)
 
 
+def hold_effect(location: str, starts: np.ndarray, lengths: np.ndarray, dt: float) -> Effect:
+    """Loss events (start steps, steps covered) as a ``hold`` artefact at ``location`` (times in s)."""
+    return Effect("hold", location, {"starts": (np.asarray(starts) * dt).tolist(),
+                                     "durations": ((np.asarray(lengths) - 0.5) * dt).tolist()})
+
+
 @dataclass
 class Holds:
-    """Events found at ``location``: start steps and lengths (steps), the RSS gain of each, and the
-    realised signal-loss parameters."""
+    """Events found at ``location``: start steps and lengths (steps), and the RSS gain of each."""
 
     location: str
     starts: np.ndarray
@@ -38,49 +53,15 @@ class Holds:
     gains: np.ndarray
     dt: float
     n_steps: int
-    detectable: np.ndarray  # [l]: number of steps at which a loss of l + 1 steps would have been found
 
     def effect(self) -> Effect:
-        """The realisation as a ``hold`` artefact (times in s)."""
-        return Effect("hold", self.location, {"starts": (self.starts * self.dt).tolist(),
-                                              "durations": ((self.lengths - 0.5) * self.dt).tolist()})
+        """The realisation as a ``hold`` artefact."""
+        return hold_effect(self.location, self.starts, self.lengths, self.dt)
 
-    def parameters(self) -> dict[str, dict]:
-        """``probability`` (of a loss starting at a step) and ``rate`` [1/s], with 95 % intervals.
-
-        Maximum likelihood for a thinned process: a loss of L steps starting at step s is found only if its
-        noise-free gain exceeds the threshold (``detectable[L - 1]`` counts those s), so short losses and
-        losses while the signal hardly moves are missed, and the found ones are not a fair sample. With
-        f(L) = exp(-rate (L - 1) dt) - exp(-rate L dt) the probability that a loss covers L steps, the
-        log-likelihood is n ln p + sum_i ln f(L_i) - p sum_L f(L) detectable(L); p is profiled out (p = n /
-        sum_L f(L) detectable(L)) and the rate maximised over a log scale. Intervals: the profile
-        likelihood's curvature for the rate, Poisson sqrt(n) for p."""
-        from scipy import optimize
-
-        n = len(self.starts)
-        if n == 0:
-            return {"probability": {"value": 0.0, "low": 0.0, "high": 0.0},
-                    "rate": {"value": float("nan"), "low": float("nan"), "high": float("nan")}}
-        steps = np.arange(1, len(self.detectable) + 1)
-
-        def f(rate: float) -> np.ndarray:
-            return np.exp(-rate * (steps - 1) * self.dt) - np.exp(-rate * steps * self.dt)
-
-        def profile(log_rate: float) -> float:
-            pf = f(np.exp(log_rate))
-            exposure = float(pf @ self.detectable)
-            return -(n * np.log(n / exposure) + float(np.sum(np.log(pf[self.lengths - 1] + 1e-300))) - n)
-
-        hi = np.log(10 / self.dt)
-        best = optimize.minimize_scalar(profile, bounds=(np.log(0.01 / (len(steps) * self.dt)), hi), method="bounded")
-        rate = float(np.exp(best.x))
-        p = n / float(f(rate) @ self.detectable)
-        h = 1e-3
-        curvature = (profile(best.x + h) - 2 * best.fun + profile(best.x - h)) / h ** 2
-        sd = 1 / np.sqrt(curvature) if curvature > 0 else np.inf
-        half = 1.96 * p / np.sqrt(n)
-        return {"probability": {"value": p, "low": max(p - half, 0.0), "high": p + half},
-                "rate": {"value": rate, "low": rate * np.exp(-1.96 * sd), "high": rate * np.exp(1.96 * sd)}}
+    def found_parameters(self) -> tuple[float, float]:
+        """(events found per step, 1 / their mean duration [1/s]): the loss process as found, missed losses
+        not counted (:class:`LossProcess` corrects for them)."""
+        return len(self.starts) / self.n_steps, 1 / (float(np.mean(self.lengths) - 0.5) * self.dt)
 
 
 def detect_holds(record: Record, predicted: dict[str, np.ndarray], signals: list[str], scales: dict[str, float],
@@ -101,7 +82,6 @@ def detect_holds(record: Record, predicted: dict[str, np.ndarray], signals: list
     # gain[s, l]: RSS saved by holding y[s - 1] over steps s .. s + l (l = 0 .. longest - 1)
     starts = np.arange(1, n)
     gain = np.full((len(starts), longest), -np.inf)
-    detectable = np.zeros(longest)
     for i in range(0, len(starts), 512):
         s = starts[i:i + 512]
         idx = s[:, None] + np.arange(longest)[None, :]
@@ -110,9 +90,6 @@ def detect_holds(record: Record, predicted: dict[str, np.ndarray], signals: list
         held = np.sum((m[idx] - y[s - 1][:, None, :]) ** 2, axis=2) * keep[idx]
         step_gain = np.where(inside, base[idx] - held, -np.inf)
         gain[i:i + 512] = np.cumsum(step_gain, axis=1)
-        clean = np.cumsum(np.where(inside, np.sum((y[idx] - y[s - 1][:, None, :]) ** 2, axis=2) * keep[idx], 0.0),
-                          axis=1)
-        detectable += np.sum(clean > threshold, axis=0)
     found_s, found_l, found_g = [], [], []
     while True:
         flat = int(np.argmax(gain))
@@ -126,15 +103,12 @@ def detect_holds(record: Record, predicted: dict[str, np.ndarray], signals: list
             -np.inf, gain[max(i - longest, 0):i + length])
     order = np.argsort(found_s)
     return Holds(location, np.array(found_s, int)[order], np.array(found_l, int)[order], np.array(found_g)[order],
-                 dt, n - 1, detectable)
+                 dt, n - 1)
 
 
-def signal_loss_fits(objective, fixed, locations: list[str]) -> list:  # noqa: ANN001
+def signal_loss_fits(objective: Objective, fixed: Effects, locations: list[str]) -> list[Fit]:
     """A :class:`~.calibrate.Fit` per location (a replayed chain or logged output, see
     :meth:`~.calibrate.Objective.last_stage`) where holds are found on top of ``fixed``."""
-    from fmicpem.diagnosis.calibrate import Fit
-    from fmicpem.diagnosis.candidates import Candidate
-
     fits = []
     for location in locations:
         signals = objective.last_stage(location)
@@ -150,15 +124,110 @@ def signal_loss_fits(objective, fixed, locations: list[str]) -> list:  # noqa: A
                              objective.mask)
         if not len(holds.starts):
             continue
-        p = holds.parameters()
         candidate = Candidate("signal_loss", location, ("probability", "rate"), (0.0, 0.0), (1.0, np.inf), None, ())
         residual = objective.residuals(fixed + [holds.effect()])
-        fit = Fit(candidate, np.array([p["probability"]["value"], p["rate"]["value"]]), float(residual @ residual),
-                  residual, None, realisation=Effects([holds.effect()]), realise=realise)
-        fit.interval = np.array([[p[n]["low"], p[n]["high"]] for n in ("probability", "rate")])
+        fit = Fit(candidate, np.array(holds.found_parameters()), float(residual @ residual), residual, None,
+                  realisation=Effects([holds.effect()]), realise=realise)
         fit.events = len(holds.starts)
+        fit.note = (f"{fit.events} loss events found in the calibration record; probability and rate as found "
+                    "(events per step, 1 / mean duration), missed losses not counted")
         fits.append(fit)
     return fits
+
+
+LOSS_SIMULATIONS = 3  # closed-loop simulated records per evaluation of the found events' statistics
+LOSS_TOLERANCE = 0.02  # the statistics (in ln) must match the record's this closely
+LOSS_STEPS = 4  # chord-Newton steps at most
+
+
+def simulate_loss(objective: Objective, others: Effects, base: Prediction, location: str, probability: float,
+                  rate: float, seed: np.random.SeedSequence) -> np.ndarray:
+    """The lengths [steps] of the events :func:`detect_holds` finds at ``location`` in one record simulated
+    with a loss realisation drawn at (``probability``, ``rate``) from ``seed`` by the ``signal_loss`` block:
+    ``record + closed(others + drawn) - base``, ``base`` the closed loop with the events found in the record
+    (see :class:`LossProcess`)."""
+    rep, record = objective.replayer, objective.record
+    block = SignalLoss(min(probability, 0.5), rate)
+    block.positions(record.dt, len(record.time) - 1, seed)
+    starts, steps = (np.array(v, int) for v in zip(*block.events)) if block.events else ([], [])
+    closed = rep.closed_loop(record, others + [hold_effect(location, starts, steps, record.dt)])
+    signals = {s: v + closed[s] - base[s] if s in closed else v for s, v in record.signals.items()}
+    simulated = Record(None, record.time, signals, record.columns)
+    return detect_holds(simulated, rep.cut(simulated, others), objective.last_stage(location), objective.scales,
+                        location, objective.mask).lengths
+
+
+@dataclass
+class LossProcess:
+    """The parameters of the loss process behind a selected signal loss ``fit``, on top of the other
+    selected effects ``others``: those at which the search of :func:`detect_holds`, run on records the
+    closed loop simulates with losses drawn from the ``signal_loss`` artefact, finds as many events with
+    the same mean length as in the record (indirect inference; see the module docstring).
+
+    A simulated record is the measured one plus what the closed loop changes when the found events are
+    replaced by a drawn realisation (:func:`simulate_loss`), so it keeps the record's own noise and the
+    losses too small to be found; its cut replay with ``others`` is the prediction the search compares it
+    with, as in the record. Draws: :data:`LOSS_SIMULATIONS` records from ``SeedSequence(seed)``, the same
+    for every trial (common random numbers: the statistics are a deterministic function of the
+    parameters, whichever process computes them). ``simulate``: runs a list of :func:`simulate_loss`
+    argument tuples (without the objective) and returns their results in order (default: here, one after
+    the other; the engine passes its workers')."""
+
+    objective: Objective
+    others: Effects
+    fit: Fit
+    seed: int = 0
+    simulate: Callable[[list[tuple]], list[np.ndarray]] | None = None
+    simulations: int = LOSS_SIMULATIONS
+
+    def __post_init__(self) -> None:
+        hold = self.fit.realisation.items[0]
+        self.location = hold.location
+        self.lengths = np.rint(np.asarray(hold.params["durations"]) / self.objective.record.dt + 0.5).astype(int)
+        self.base = self.objective.replayer.closed_loop(self.objective.record, self.others + [hold])
+        self.runs = 0
+
+    def statistics(self, log_theta: np.ndarray) -> np.ndarray:
+        """ln(events found per record), ln(their mean length [steps]) over the simulated records at
+        ln(probability, rate)."""
+        probability, rate = np.exp(log_theta)
+        tasks = [(self.others, self.base, self.location, probability, rate, child)
+                 for child in np.random.SeedSequence(self.seed).spawn(self.simulations)]
+        found = (self.simulate or (lambda ts: [simulate_loss(self.objective, *t) for t in ts]))(tasks)
+        self.runs += len(tasks)
+        lengths = np.concatenate(found)
+        return np.log([max(len(lengths) / len(found), 0.5 / len(found)), lengths.mean() if len(lengths) else 1.0])
+
+    def run(self) -> dict[str, dict] | None:
+        """``probability`` and ``rate`` [1/s] with 95 % intervals (``value``, ``low``, ``high``); None when
+        the simulated statistics do not depend on them (a singular Jacobian).
+
+        A chord-Newton solve in ln(probability, rate), from the parameters as found, with a forward-difference
+        Jacobian J of :meth:`statistics`; at most :data:`LOSS_STEPS` steps, until the statistics match the
+        record's within :data:`LOSS_TOLERANCE`. Intervals by the delta method: the record's count Poisson
+        (var ln n = 1 / n), its mean length a sample mean (var = var(L) / (n mean(L)^2)), both inflated by
+        1 + 1 / simulations for the simulations' own error, mapped through J^-1."""
+        n = self.fit.events
+        target = np.log([n, self.lengths.mean()])
+        theta = np.log(self.fit.x)
+        now = self.statistics(theta)
+        jac = np.empty((2, 2))
+        for j in range(2):
+            step = theta.copy()
+            step[j] += 0.3
+            jac[:, j] = (self.statistics(step) - now) / 0.3
+        if abs(np.linalg.det(jac)) < 1e-3:
+            return None  # the simulated statistics do not respond to the parameters: nothing to invert
+        for _ in range(LOSS_STEPS):
+            if np.max(np.abs(now - target)) < LOSS_TOLERANCE:
+                break
+            theta = theta + np.clip(np.linalg.solve(jac, target - now), -1.0, 1.0)
+            now = self.statistics(theta)
+        covariance = np.diag([1 / n, np.var(self.lengths) / (n * self.lengths.mean() ** 2)])
+        inverse = np.linalg.inv(jac)
+        sd = np.sqrt(np.diag(inverse @ covariance @ inverse.T) * (1 + 1 / self.simulations))
+        return {name: {"value": float(np.exp(t)), "low": float(np.exp(t - 1.96 * e)),
+                       "high": float(np.exp(t + 1.96 * e))} for name, t, e in zip(("probability", "rate"), theta, sd)}
 
 
 # ----- drift (dynamic bias) -----
@@ -187,8 +256,8 @@ def _kalman(e: np.ndarray, keep: np.ndarray, a: float, q: float, r: float, smoot
     return loglik, out
 
 
-def drift_fits(objective, fixed, locations: list[str], margin: float = 10.0,  # noqa: ANN001
-               start: tuple[float, float] | None = None) -> list:
+def drift_fits(objective: Objective, fixed: Effects, locations: list[str], margin: float = 10.0,
+               start: tuple[float, float] | None = None) -> list[Fit]:
     """A :class:`~.calibrate.Fit` per replayed chain whose residual a drift (first-order Markov bias, rate
     and std, independent per component with the same std in the signal unit, as the ``drift`` artefact)
     explains better than white noise by the BIC (likelihoods by a Kalman filter per component, the noise
@@ -199,9 +268,6 @@ def drift_fits(objective, fixed, locations: list[str], margin: float = 10.0,  # 
     the fitted rate and std. ``start``: (rate [1/s], std [signal unit]) to start the fit from (default: a
     correlation time of a fifth of the record and the residual's std)."""
     from scipy import optimize
-
-    from fmicpem.diagnosis.calibrate import Fit
-    from fmicpem.diagnosis.candidates import Candidate
 
     fits = []
     prediction = objective.prediction(fixed)
@@ -271,6 +337,7 @@ def drift_fits(objective, fixed, locations: list[str], margin: float = 10.0,  # 
         fit = Fit(candidate, np.array([rate, std * unit]), float(residual @ residual), residual, None,
                   realisation=realisation, realise=realise)
         fit.delta_bic = d_bic
+        fit.note = "realisation: the smoothed drift"
         fit.interval = _log_interval(cost, best.x, np.array([rate, std * unit]))
         fits.append(fit)
     return fits

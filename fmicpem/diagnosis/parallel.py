@@ -26,6 +26,7 @@ from collections.abc import Sequence
 from fmicpem.diagnosis.calibrate import Fit, Objective, calibrate, screen
 from fmicpem.diagnosis.candidates import Candidate
 from fmicpem.diagnosis.effects import Effects
+from fmicpem.diagnosis.events import simulate_loss
 from fmicpem.execution.backends import close_dask, dask_client, is_dask, spawned_pool, unknown_executor
 
 _OBJECTIVE: Objective | None = None
@@ -39,10 +40,13 @@ def _start(blob: bytes) -> None:
 
 
 def _task(what: str, candidate: Candidate | int, fixed: Effects, extra) -> tuple[object, int]:  # noqa: ANN001
-    """One screening, calibration or held-out error (``candidate`` is then the held-out record's index) on
-    the worker's copies, and the replays it took."""
+    """One screening, calibration, held-out error (``candidate`` is then the held-out record's index) or
+    simulated signal-loss record (``candidate``: the arguments of :func:`~.events.simulate_loss` after the
+    effects) on the worker's copies, and the replays it took."""
     if what == "error":
         return _HELD[candidate].closed_rss(fixed), 0
+    if what == "loss":
+        return simulate_loss(_OBJECTIVE, fixed, *candidate), 0
     before = _OBJECTIVE.evaluations
     out = screen(candidate, _OBJECTIVE, fixed, extra) if what == "screen" else calibrate(candidate, _OBJECTIVE,
                                                                                          fixed, extra)
@@ -91,6 +95,8 @@ class Workers:
         if self._pool is None and self._dask is None:
             if what == "error":
                 return [self.held[i].closed_rss(effects) for i, effects in tasks]
+            if what == "loss":
+                return [simulate_loss(self.objective, fixed, *args) for args, fixed in tasks]
             run = screen if what == "screen" else calibrate
             return [run(c, self.objective, fixed, extra) for c, fixed in tasks]
         futures = [self._submit(what, c, fixed, extra) for c, fixed in tasks]
@@ -115,6 +121,11 @@ class Workers:
         todo = list({pickle.dumps((i, e.items)): (i, e) for i, e in wanted if not self.held[i].knows(e)}.values())
         for (i, effects), rss in zip(todo, self._map("error", todo, None)):
             self.held[i].remember(effects, rss)
+
+    def simulate_losses(self, tasks: Sequence[tuple]) -> list:
+        """:func:`~.events.simulate_loss` of each ``(others, base, location, probability, rate, seed)``, in
+        order (:class:`~.events.LossProcess`)."""
+        return self._map("loss", [(args[1:], args[0]) for args in tasks], None)
 
     def close(self) -> None:
         if self._pool is not None:
