@@ -3,6 +3,7 @@
 import dataclasses
 import json
 import os
+import pickle
 import shutil
 import signal
 import sqlite3
@@ -142,6 +143,19 @@ def test_bounds_check_and_assess_use_the_surrogates(study, analysis, tmp_path):
     assert assessed.returncode == 0, assessed.stderr
     phi = json.loads(assessed.stdout)["predictions"][0]["pce_mean"]
     assert phi[0] > phi[1]
+
+
+def test_surrogates_of_an_older_fmicpem_are_refused_in_one_line(study, analysis, tmp_path):
+    """A surrogates.pkl without the current format number (written before the numpy PCE basis kept its
+    standard variables) is refused by bounds-check in one line naming the file and --resume, not used."""
+    out = tmp_path / "old"
+    shutil.copytree(analysis, out)
+    surrogates = pickle.loads((out / "surrogates.pkl").read_bytes())
+    surrogates.pop("format")
+    (out / "surrogates.pkl").write_bytes(pickle.dumps(surrogates))
+    old = _cli("bounds-check", str(study), "--out", str(out), "--theta", "1.0,0.0,1.0,0.0")
+    assert old.returncode == 2 and len(old.stderr.strip().splitlines()) == 1, old.stderr
+    assert "surrogates.pkl" in old.stderr and "--resume" in old.stderr
 
 
 def test_killed_analysis_resumes_without_recomputing(study, analysis, tmp_path):

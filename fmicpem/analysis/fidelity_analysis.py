@@ -39,6 +39,8 @@ from fmicpem.uq import (AKMCS, PCK, AKMCSJournal, FidelityBounds, LimitState, Sp
                         pce_convergence, quantile_ranges)
 
 SURROGATES = "surrogates.pkl"
+SURROGATES_FORMAT = 2  # raised whenever the pickled surrogate classes change (2: the numpy PCE basis's
+# standard variables, OpenTURNS 1.28; the PC-Kriging predictor)
 JOURNAL = "akmcs.jsonl"
 Log = Callable[[str], None]
 
@@ -165,7 +167,7 @@ class FidelityAnalysis:
             self._say(f"warning: time series not kept: {error}")
             series = {}
         with open(self.out / SURROGATES, "wb") as f:
-            pickle.dump({"names": study.names, "pce": result.pce,
+            pickle.dump({"format": SURROGATES_FORMAT, "names": study.names, "pce": result.pce,
                          "pck": result.akmcs.pck if result.akmcs else None, "phi_adm": study.phi_adm}, f)
         result.summary = summarise(study, result, design.sizes, series, budget)
         (self.out / "summary.json").write_text(json.dumps(result.summary, indent=2))
@@ -197,9 +199,15 @@ def valid_prefix_sizes(ok: np.ndarray, sizes: Sequence[int]) -> list[int]:
 
 
 def load_surrogates(out: Path) -> dict:
-    """The surrogates a finished analysis left in ``out`` (names, PCE per indicator, PCK, phi_adm)."""
+    """The surrogates a finished analysis left in ``out`` (names, PCE per indicator, PCK, phi_adm); ValueError
+    naming the file for one written by an older fmicpem, whose pickled classes this one cannot use."""
     path = Path(out) / SURROGATES
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no surrogates: run `fmicpem fidelity STUDY --out {out}` first")
     with open(path, "rb") as f:
-        return pickle.load(f)
+        surrogates = pickle.load(f)
+    if surrogates.get("format") != SURROGATES_FORMAT:
+        raise ValueError(f"{path}: made by an older fmicpem (surrogate format {surrogates.get('format', 1)}, this "
+                         f"one reads {SURROGATES_FORMAT}): run `fmicpem fidelity STUDY --out {out} --resume` to "
+                         "refit them from the stored runs")
+    return surrogates

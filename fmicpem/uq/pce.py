@@ -25,6 +25,11 @@ import pandas as pd
 
 from fmicpem.uq.design import check_independent, to_physical
 
+# the orthonormal family of a marginal: StandardDistributionPolynomialFactory, renamed in OpenTURNS 1.28 (where
+# the old name still works but prints a deprecation warning on every use, unpickling included)
+_FAMILY_FACTORY = (getattr(ot, "UniVariateDistributionPolynomialFactory", None)
+                   or ot.StandardDistributionPolynomialFactory)
+
 CHUNK = 100_000
 
 
@@ -209,8 +214,7 @@ class SparsePCE:
     def __post_init__(self) -> None:
         check_independent(self.distribution)
         d = self.distribution.getDimension()
-        self._families = [ot.StandardDistributionPolynomialFactory(self.distribution.getMarginal(i))
-                          for i in range(d)]
+        self._families = [_FAMILY_FACTORY(self.distribution.getMarginal(i)) for i in range(d)]
         self._enum = ot.HyperbolicAnisotropicEnumerateFunction(d, self.q)
         self._factory = ot.OrthogonalProductPolynomialFactory(self._families, self._enum)
 
