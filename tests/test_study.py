@@ -220,6 +220,8 @@ def write_study(tmp_path: Path, edit) -> Path:
     (lambda s: s.replace('qoi = ["V2"]', 'qoi = ["V3"]', 1), "indicator[0].qoi", "V3"),
     (lambda s: s.replace('bond = "interface"', 'bond = "face"', 1), "indicator[1].bond", "no bond 'face'"),
     (lambda s: s.replace("phi_adm = 0.70", "", 1), "reliability.phi_adm", "missing"),
+    (lambda s: s.replace("phi_adm = 0.70", "phi_adm = 0.70\ncensor = 0.8", 1), "reliability.censor",
+     "must be below phi_adm = 0.7"),
     (lambda s: s.replace("stop_time = 100.0", "stop_time = 1.0005", 1), "settings", "not a positive multiple"),
     (lambda s: s.replace("nominal = 1.0", "nominal = 1.0\nscale = 0.0", 1), "theta[0].scale", "finite non-zero"),
     (lambda s: s.replace("nominal = 0.0", "nominal = 0.0\nscale = inf", 1), "theta[1].scale", "got inf"),

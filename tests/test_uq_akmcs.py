@@ -81,6 +81,28 @@ def test_four_branch_pf_within_its_confidence_interval():
     assert result.pck.X.shape == result.X.shape
 
 
+def diverging(x):
+    """A margin whose runs diverge beyond u = (x1 + x2) / sqrt(2) = 2, inside the failure domain, and are
+    capped far below it at -20, as unstable co-simulations are (P_f = 0.0504 by crude MC)."""
+    u = (x[:, 0] + x[:, 1]) / np.sqrt(2)
+    return np.where(u < 2.0, 1.5 - u + 0.1 * (x[:, 0] - x[:, 1]) ** 2, -20.0)
+
+
+def test_censoring_inside_the_failure_domain_keeps_the_surrogate_from_the_cliff():
+    """With two capped runs in a 64-point design and 48 more evaluations, the PC-Kriging fitted on the raw
+    values has a P_f interval of about 0.02 to 0.8 (it cannot follow the drop to -20); clipped at -1 (still a
+    failure) the fit never sees a value below -1 and the interval is less than a quarter as wide. Both contain
+    the crude-MC reference (2e6 points). A censor outside the failure domain is refused."""
+    reference = crude_mc(lambda x: diverging(x), 2)
+    raw, clipped = (run(diverging, [], censor=c, budget=48, initial=64) for c in (None, -1.0))
+    assert np.sum(raw.Y[:64] < -10) >= 2 and raw.pck.Y.min() == -20.0 and clipped.pck.Y.min() == -1.0
+    assert clipped.ci[1] - clipped.ci[0] < 0.25 * (raw.ci[1] - raw.ci[0])
+    for result in (raw, clipped):
+        assert result.ci[0] <= reference <= result.ci[1], (result.ci, reference)
+    with pytest.raises(ValueError, match="censor must lie in the failure domain"):
+        AKMCS(DIST, LimitState(0.0), censor=0.5)
+
+
 def test_one_step_meeting_the_stop_rule_does_not_stop_when_two_are_asked():
     """stop_steps = 1 stops at the first step meeting the rule; with stop_steps = 2 the same seed gives the
     same steps up to that one, which then adds a batch instead of stopping, and the run ends on the second of

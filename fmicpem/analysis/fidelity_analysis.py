@@ -144,7 +144,7 @@ class FidelityAnalysis:
             ak = AKMCS(distribution, limit, batch_size=settings.batch_size or self.workers,
                        tolerance=settings.tolerance, stop_steps=settings.stop_steps, budget=budget,
                        cov_target=settings.cov_target, n_mc_max=settings.max_population,
-                       pck=PCK(distribution, pce=fitter), seed=study.settings.seed)
+                       pck=PCK(distribution, pce=fitter), seed=study.settings.seed, censor=study.censor)
             y = Y[study.reliability_indicator]
             ok = np.isfinite(y)
             helpers = self._backend.executor() if self._backend.slots > 1 else None

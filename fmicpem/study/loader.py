@@ -49,6 +49,8 @@ Example (thesis Sec. 3.3, see ``models/oscillator/study.toml``)::
     phi_adm = 0.70                        # minimum admissible value of the indicator
     eps_adm = 1e-3                        # maximum admissible P[phi < phi_adm]
     indicator = "phi"                     # optional (default: the first indicator)
+    censor = 0.3                          # optional: AK-MCS fits phi clipped below at this value (< phi_adm;
+                                          #   unstable runs, capped far below, then do not tear the surrogate)
 
     [diagnosis]                           # optional: how measured records map to the model, for
                                           #   `fmicpem diagnose` (read by fmicpem.diagnosis.setup)
@@ -91,12 +93,15 @@ def load_study(path: str | Path) -> Study:
     study = Study(system, theta, excitation, indicators, _settings(settings, system, qois, recorded),
                   phi_adm=reliability.get("phi_adm", float), eps_adm=reliability.get("eps_adm", float),
                   reliability_indicator=reliability.get("indicator", str, next(iter(indicators))), path=path,
+                  censor=reliability.get("censor", float, None),
                   analysis=read_analysis(top.table("analysis", {}), [p.name for p in theta]),
                   diagnosis=top.get("diagnosis", dict, {}), blowup_factor=blowup_factor)
     if study.reliability_indicator not in indicators:
         reliability.fail("indicator", f"no indicator '{study.reliability_indicator}'")
     if not 0 < study.eps_adm < 1:
         reliability.fail("eps_adm", f"must be in (0, 1), got {study.eps_adm}")
+    if study.censor is not None and not study.censor < study.phi_adm:
+        reliability.fail("censor", f"must be below phi_adm = {study.phi_adm} (in the failure domain), got {study.censor}")
     reliability.finish()
     top.finish()
     return study

@@ -50,6 +50,7 @@ class Study:
     analysis: AnalysisSettings = field(default_factory=AnalysisSettings)
     diagnosis: dict = field(default_factory=dict)  # the raw [diagnosis] table, see fmicpem.diagnosis.setup
     blowup_factor: float = 0.0
+    censor: float | None = None  # AK-MCS fits the reliability indicator clipped below at this (< phi_adm)
     _emulated: CoSimulationResult | None = field(default=None, init=False, repr=False, compare=False)
 
     @property

@@ -303,7 +303,10 @@ class AKMCS:
     200_000); ``pck``: the PC-Kriging fitter (its seed is replaced by one derived from ``seed`` at every step);
     ``delta``: the margin's k = Phi^-1(1 - delta / 2); ``keep``: how many candidates of largest P_m the scan
     keeps for the selection; ``stop_steps``: consecutive steps that must meet the stop rule (1: stop at the
-    first).
+    first); ``censor``: a value of phi in the failure domain at which the responses are clipped before each
+    fit (None: not clipped). P_f depends only on the sign of the margin, which clipping inside the failure
+    domain does not change; what it removes is the cliff between finite values and runs that diverged and
+    were capped far below (a Kriging cannot follow one, and its margin then never narrows).
     """
 
     distribution: ot.Distribution
@@ -321,8 +324,11 @@ class AKMCS:
     pck: PCK | None = None
     seed: int = 0
     stop_steps: int = 2
+    censor: float | None = None
 
     def __post_init__(self) -> None:
+        if self.censor is not None and not self.limit_state.margin(self.censor) < 0:
+            raise ValueError(f"AKMCS: censor must lie in the failure domain of {self.limit_state}, got {self.censor}")
         if self.stop_steps < 1:
             raise ValueError(f"AKMCS: stop_steps must be >= 1, got {self.stop_steps}")
         if self.chunk_size < 1 or self.n_mc_initial < 1:
@@ -422,6 +428,12 @@ class AKMCS:
                                  _rng(self.seed, 2, step), scale)
         return scan.points[fresh][idx], note
 
+    def _censored(self, Y: np.ndarray) -> np.ndarray:
+        """Y clipped at ``censor`` on the failure side (Y itself without a censor)."""
+        if self.censor is None:
+            return Y
+        return np.maximum(Y, self.censor) if self.limit_state.failure == "below" else np.minimum(Y, self.censor)
+
     def _basis(self, X: np.ndarray, Y: np.ndarray, k: int) -> dict:
         """What a step computes from, for :class:`AKMCSJournal`: the settings but budget and seed (hashed),
         seed, batch size ``k``, number of evaluations and hash of X and Y."""
@@ -448,8 +460,8 @@ class AKMCS:
             basis = self._basis(X, Y, k)
             done = journal.replay(step, basis) if journal is not None and k > 0 else None
             if done is None:
-                model = replace(fitter, seed=child_seed(self.seed, 3, step)).fit(X, Y, start_scale=scale,
-                                                                                 executor=executor)
+                model = replace(fitter, seed=child_seed(self.seed, 3, step)).fit(
+                    X, self._censored(Y), start_scale=scale, executor=executor)
                 entry, scan = self._assess(model, step, len(Y), chunks, streak, executor)
                 if entry.streak >= self.stop_steps or k <= 0:
                     history.append(entry)
