@@ -77,6 +77,7 @@ class Fit:
     events: int = 0  # number of random events in the realisation (each costs 2 parameters in the BIC)
     delta_bic: float | None = None  # set by random effects whose criterion comes from their own likelihood
     note: str = ""  # how a random effect's parameters were obtained (the report's note)
+    realised: dict = field(default_factory=dict, repr=False)  # a random effect's realisations on held-out records
 
     @property
     def n_parameters(self) -> int:

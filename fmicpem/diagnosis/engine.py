@@ -390,10 +390,14 @@ class _HeldOut:
         return self.replayer.cut(self.record, effects, self.base) if effects.items else self.base
 
     def with_fit(self, fit: Fit) -> Effects:
-        """The selected effects plus ``fit``'s, a random one realised anew on this record."""
+        """The selected effects plus ``fit``'s, a random one realised anew on this record (once per fit and
+        set of selected effects: the realisation is kept in ``fit.realised``)."""
         if fit.realise is None:
             return self.fixed + fit.effects
-        return self.fixed + fit.realise(self.record, self.prediction(self.fixed), self.mask)
+        key = (self.record.token, self._key(self.fixed))
+        if key not in fit.realised:
+            fit.realised[key] = fit.realise(self.record, self.prediction(self.fixed), self.mask)
+        return self.fixed + fit.realised[key]
 
     def closed_rss(self, effects: Effects) -> float:
         """The closed-loop RSS with ``effects`` (infinite when the run fails)."""
