@@ -18,6 +18,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import json
+import os
 import pickle
 import time
 from collections.abc import Callable, Sequence
@@ -35,6 +36,7 @@ from fmicpem.execution import Store, make_tasks, record_series, run_batch
 from fmicpem.execution.backends import Backend, open_backend
 from fmicpem.fidelity.indicators import PHI_MIN
 from fmicpem.study import Study
+from fmicpem.study.fields import read_toml
 from fmicpem.uq import (AKMCS, PCK, AKMCSJournal, FidelityBounds, LimitState, SparsePCE, nested_lhs, optimal_design,
                         pce_convergence, quantile_ranges)
 
@@ -84,14 +86,27 @@ class FidelityAnalysis:
     progress: Callable | None = None
     _X: np.ndarray = field(init=False, repr=False)
     _backend: Backend = field(init=False, repr=False)
+    _id: str | None = field(default=None, init=False, repr=False)
+    _seed: int = field(default=0, init=False, repr=False)
+    _done: Callable[[], set[str]] = field(default=set, init=False, repr=False)
 
     def _say(self, text: str) -> None:
         if self.log is not None:
             self.log(text)
 
     def _identity(self) -> str:
-        text = Path(self.study_path).read_bytes() + repr(self.stop_time).encode()
-        return hashlib.sha256(text).hexdigest()[:16]
+        """What the run keys are made from: :func:`run_identity`, or for runs stored by an older fmicpem (on
+        resume) the hash of the whole study file that it used, checked once on the first design point."""
+        if self._id is None:
+            self._id = run_identity(self.study_path, self.stop_time)
+            legacy = hashlib.sha256(Path(self.study_path).read_bytes() + repr(self.stop_time).encode()).hexdigest()[:16]
+            done = self._done()
+            if len(self._X) and done and make_tasks(self._X[:1], self._id, self._seed)[0].key not in done \
+                    and make_tasks(self._X[:1], legacy, self._seed)[0].key in done:
+                self._say("the stored runs are keyed by the whole study file (an older fmicpem): reused; a change "
+                          "to the file's [reliability] or [analysis] table will run them again")
+                self._id = legacy
+        return self._id
 
     def _evaluate(self, study: Study, store: Store, task_fn, X_new: np.ndarray) -> list[dict]:  # noqa: ANN001
         """Co-simulate the new points (appended to every point so far, so keys and seeds follow the order)."""
@@ -112,6 +127,7 @@ class FidelityAnalysis:
             raise ValueError(f"{self.out} already holds runs: pass --resume to continue that analysis, or "
                              "choose another folder")
         self._check_code(store)
+        self._seed, self._done = study.settings.seed, store.done
         journal = AKMCSJournal(self.out / JOURNAL, fresh=not self.resume, log=self.log)
         self._say("emulated system ...")
         reference = prepare_reference(study, self.out)
@@ -189,6 +205,20 @@ class FidelityAnalysis:
         result.rows.extend(rows)
         y = indicator_values(rows, study.reliability_indicator)
         return np.where(np.isfinite(y), y, PHI_MIN)  # a failed run counts as unstable (conservative)
+
+
+def run_identity(study_path: str | os.PathLike, stop_time: float | None = None) -> str:
+    """Hash of what a co-simulation run of the study computes: its file without the tables that only the
+    analysis or the diagnosis read ([reliability], [diagnosis], and [analysis] but its ``timeout``), as
+    canonical JSON, and ``stop_time``. Run keys are made from it, so that changing phi_adm, the AK-MCS budget or
+    a censor does not run the design again."""
+    raw = read_toml(Path(study_path), "study file")
+    raw.pop("reliability", None), raw.pop("diagnosis", None)
+    analysis = raw.pop("analysis", {})
+    if "timeout" in analysis:
+        raw["analysis"] = {"timeout": analysis["timeout"]}
+    text = json.dumps(raw, sort_keys=True, default=str) + repr(stop_time)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def valid_prefix_sizes(ok: np.ndarray, sizes: Sequence[int]) -> list[int]:
