@@ -1,6 +1,7 @@
 """`fmicpem fidelity`, `assess` and `bounds-check` end to end on a short version of the oscillator study."""
 
 import dataclasses
+import hashlib
 import json
 import os
 import pickle
@@ -128,6 +129,41 @@ def test_resume_replays_the_akmcs_journal_without_refitting(study, analysis, tmp
     for s in (mine, reference):
         s.pop("study"), s["evaluations"].pop("wall_time_s"), s.pop("series")
     assert mine == reference
+
+
+def test_changing_only_the_reliability_table_reruns_no_design_point(study, analysis, tmp_path):
+    """Run keys come from what a run computes (run_identity): a copy of the study with another phi_adm and a
+    censor resumes on a copy of the folder without running any design point again (finish times unchanged);
+    a changed stop time does change the keys. Runs keyed by the whole study file (an older fmicpem) are
+    recognised and reused, with a message."""
+    from fmicpem.analysis import FidelityAnalysis
+    from fmicpem.analysis.fidelity_analysis import run_identity
+
+    edited = tmp_path / "edited.toml"
+    edited.write_text(study.read_text().replace("phi_adm = 0.70", "phi_adm = 0.75\ncensor = 0.2", 1))
+    assert edited.read_text() != study.read_text()
+    assert run_identity(edited) == run_identity(study) != run_identity(study, stop_time=3.0)
+    out = tmp_path / "copy"
+    shutil.copytree(analysis, out)
+    db = sqlite3.connect(out / "runs.sqlite")
+    finished = dict(db.execute("select key, finished from runs").fetchall())
+    FidelityAnalysis(edited, out, resume=True, budget=0).run()
+    after = dict(db.execute("select key, finished from runs").fetchall())
+    assert all(after[k] == v for k, v in finished.items()) and len(after) == len(finished)
+
+    legacy = hashlib.sha256(study.read_bytes() + repr(None).encode()).hexdigest()[:16]
+    rows = db.execute('select key, "index", theta from runs').fetchall()
+    old = {}  # stored key -> the key the whole-file identity gives (make_tasks' rule, study seed 0)
+    for key, index, theta in rows:
+        identity = json.dumps([legacy, 0, index, tuple(float(x) for x in json.loads(theta))])
+        old[key] = f"{index:05d}-{hashlib.sha256(identity.encode()).hexdigest()[:12]}"
+    db.executemany("update runs set key = ? where key = ?", [(v, k) for k, v in old.items()])
+    db.commit()
+    messages = []
+    FidelityAnalysis(study, out, resume=True, budget=0, log=messages.append).run()
+    again = dict(db.execute("select key, finished from runs").fetchall())
+    assert all(again[old[k]] == v for k, v in finished.items()) and len(again) == len(finished)
+    assert any("older fmicpem" in m for m in messages), messages
 
 
 def test_bounds_check_and_assess_use_the_surrogates(study, analysis, tmp_path):

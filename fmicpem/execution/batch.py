@@ -93,19 +93,20 @@ def run_batch(task: TaskFunction, tasks: list[Task], store: Store, *, executor: 
 def record_series(task: TaskFunction, tasks: list[Task], store: Store, indicator: str, *,
                   higher_is_better: bool = True, executor: str | Backend = "local", workers: int = 2,
                   timeout: float | None = None) -> dict[str, Path]:
-    """Keep the time series of the best, median and worst stored "ok" runs by ``indicator``.
+    """Keep the time series of the best, median and worst stored "ok" runs of ``tasks`` by ``indicator``
+    (runs the store holds beyond them, e.g. of a longer enrichment than this analysis's, are left out).
 
     The three runs are run again with ``Task.series`` set (the task function must then return "series");
     as a run's numbers depend on its seed only, the rerun must reproduce the stored indicators, which is
     checked. Returns the files by label ("best", "median", "worst").
     """
+    by_key = {t.key: t for t in tasks}
     table = store.table()
-    ok = table[table["status"] == "ok"].sort_values([f"indicator.{indicator}", "index"],
+    ok = table[(table["status"] == "ok") & table["key"].isin(by_key)].sort_values([f"indicator.{indicator}", "index"],
                                                    ascending=[not higher_is_better, True])
     if ok.empty:
         return {}
     picks = {"best": ok["key"].iloc[0], "median": ok["key"].iloc[(len(ok) - 1) // 2], "worst": ok["key"].iloc[-1]}
-    by_key = {t.key: t for t in tasks}
     chosen = [replace(by_key[key], series=True) for key in dict.fromkeys(picks.values())]
     with open_backend(executor, workers) as backend:
         rows = {row["key"]: row for row in _drive(backend, task, chosen, timeout)}
