@@ -147,7 +147,7 @@ def simulate_loss(objective: Objective, others: Effects, base: Prediction, locat
     ``record + closed(others + drawn) - base``, ``base`` the closed loop with the events found in the record
     (see :class:`LossProcess`)."""
     rep, record = objective.replayer, objective.record
-    block = SignalLoss(min(probability, 0.5), rate)
+    block = SignalLoss(min(probability, 0.5), rate)  # a chord-Newton trial may overshoot; the block needs < 1
     block.positions(record.dt, len(record.time) - 1, seed)
     starts, steps = (np.array(v, int) for v in zip(*block.events)) if block.events else ([], [])
     closed = rep.closed_loop(record, others + [hold_effect(location, starts, steps, record.dt)])
