@@ -166,6 +166,23 @@ def test_changing_only_the_reliability_table_reruns_no_design_point(study, analy
     assert any("older fmicpem" in m for m in messages), messages
 
 
+def test_unstable_runs_are_left_out_of_the_pce_and_counted_as_failures_by_the_reliability_step():
+    """An unstable run carries the capped indicator PHI_MIN: the reliability step sees it (a failure), the PCE
+    step does not (stable_only gives NaN, as for a failed run); the design's unstable fraction comes with a
+    Clopper-Pearson interval (2 of 8: 0.032-0.651)."""
+    from fmicpem.analysis.summary import _unstable
+    from fmicpem.fidelity.indicators import PHI_MIN
+
+    rows = [{"status": s, "indicators": {"phi": {"value": v}}}
+            for s, v in [("ok", 1.2), ("unstable", PHI_MIN), ("failed", None), ("ok", 0.9)]]
+    assert np.array_equal(indicator_values(rows, "phi"), [1.2, PHI_MIN, np.nan, 0.9], equal_nan=True)
+    assert np.array_equal(indicator_values(rows, "phi", stable_only=True), [1.2, np.nan, np.nan, 0.9],
+                          equal_nan=True)
+    counted = _unstable(["ok"] * 6 + ["unstable"] * 2)
+    assert counted["count"] == 2 and counted["of"] == 8 and counted["fraction"] == 0.25
+    assert counted["ci"][0] == pytest.approx(0.0319, abs=1e-4) and counted["ci"][1] == pytest.approx(0.6509, abs=1e-4)
+
+
 def test_bounds_check_and_assess_use_the_surrogates(study, analysis, tmp_path):
     """bounds-check answers for the nominal theta (no artefacts: admissible) and assess predicts phi for a
     CSV of measured theta; larger delays predict a lower phi."""

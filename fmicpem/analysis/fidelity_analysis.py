@@ -145,8 +145,8 @@ class FidelityAnalysis:
         self._say(f"Step 1: {len(design.x)} co-simulations (nested LHS {', '.join(map(str, design.sizes))})")
         rows = self._evaluate(study, store, task_fn, design.x)
         result = AnalysisResult({}, X=design.x, rows=rows, out=self.out)
-        Y = {name: indicator_values(rows, name) for name in study.indicators}
-        self._say("Step 2: sparse PCE")
+        Y = {name: indicator_values(rows, name, stable_only=True) for name in study.indicators}
+        self._say("Step 2: sparse PCE (on the runs that stayed stable)")
         fitter = SparsePCE(distribution, degrees=range(1, settings.max_degree + 1), q=settings.q)
         for name, y in Y.items():
             ok = np.isfinite(y)
@@ -161,7 +161,7 @@ class FidelityAnalysis:
                        tolerance=settings.tolerance, stop_steps=settings.stop_steps, budget=budget,
                        cov_target=settings.cov_target, n_mc_max=settings.max_population,
                        pck=PCK(distribution, pce=fitter), seed=study.settings.seed, censor=study.censor)
-            y = Y[study.reliability_indicator]
+            y = indicator_values(rows, study.reliability_indicator)  # unstable runs: capped, failures
             ok = np.isfinite(y)
             helpers = self._backend.executor() if self._backend.slots > 1 else None
             result.akmcs = ak.run(design.x[ok], y[ok], evaluate, journal, executor=helpers)

@@ -8,6 +8,7 @@ import numpy as np
 
 from fmicpem.execution.store import UNRECORDED
 from fmicpem.study import Study
+from fmicpem.uq.akmcs import clopper_pearson
 
 
 def _round(x: float, digits: int = 6) -> float | None:
@@ -35,6 +36,15 @@ def _code_versions(rows: list[dict]) -> dict[str, int]:
     return dict(sorted(counts.items()))
 
 
+def _unstable(statuses: list[str]) -> dict:
+    """Unstable runs of the design (the PCE moments leave them out): count, fraction and Clopper-Pearson 95 %
+    interval of the fraction."""
+    k = statuses.count("unstable")
+    low, high = clopper_pearson(k, len(statuses))
+    return {"count": k, "of": len(statuses), "fraction": _round(k / max(len(statuses), 1)),
+            "ci": [_round(low), _round(high)]}
+
+
 def summarise(study: Study, result, sizes, series: dict, budget: int) -> dict:  # noqa: ANN001
     """Moments, LOO, Sobol' indices and their convergence with N, P_f with interval and history, evaluation
     counts, wall time, verdicts (see :class:`fmicpem.analysis.AnalysisResult`)."""
@@ -46,6 +56,7 @@ def summarise(study: Study, result, sizes, series: dict, budget: int) -> dict:  
                         "ok": statuses.count("ok"), "unstable": statuses.count("unstable"),
                         "failed": statuses.count("failed"),
                         "wall_time_s": round(float(sum(row["wall_time"] or 0.0 for row in result.rows)), 2)},
+        "design_unstable": _unstable(statuses[:int(sizes[-1])]),
         "code_versions": _code_versions(result.rows),
         "indicators": {}, "series": {k: str(v) for k, v in series.items()},
     }
