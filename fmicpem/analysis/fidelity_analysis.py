@@ -87,22 +87,21 @@ class FidelityAnalysis:
     _X: np.ndarray = field(init=False, repr=False)
     _backend: Backend = field(init=False, repr=False)
     _id: str | None = field(default=None, init=False, repr=False)
-    _seed: int = field(default=0, init=False, repr=False)
-    _done: Callable[[], set[str]] = field(default=set, init=False, repr=False)
 
     def _say(self, text: str) -> None:
         if self.log is not None:
             self.log(text)
 
-    def _identity(self) -> str:
+    def _identity(self, study: Study, store: Store) -> str:
         """What the run keys are made from: :func:`run_identity`, or for runs stored by an older fmicpem (on
         resume) the hash of the whole study file that it used, checked once on the first design point."""
         if self._id is None:
             self._id = run_identity(self.study_path, self.stop_time)
-            legacy = hashlib.sha256(Path(self.study_path).read_bytes() + repr(self.stop_time).encode()).hexdigest()[:16]
-            done = self._done()
-            if len(self._X) and done and make_tasks(self._X[:1], self._id, self._seed)[0].key not in done \
-                    and make_tasks(self._X[:1], legacy, self._seed)[0].key in done:
+            whole = Path(self.study_path).read_bytes() + repr(self.stop_time).encode()
+            legacy = hashlib.sha256(whole).hexdigest()[:16]
+            done = store.done()
+            first = (lambda identity: make_tasks(self._X[:1], identity, study.settings.seed)[0].key)
+            if done and first(self._id) not in done and first(legacy) in done:
                 self._say("the stored runs are keyed by the whole study file (an older fmicpem): reused; a change "
                           "to the file's [reliability] or [analysis] table will run them again")
                 self._id = legacy
@@ -112,7 +111,7 @@ class FidelityAnalysis:
         """Co-simulate the new points (appended to every point so far, so keys and seeds follow the order)."""
         first = len(self._X)
         self._X = np.vstack([self._X, X_new]) if first else np.asarray(X_new, float)
-        tasks = make_tasks(self._X, self._identity(), study.settings.seed)  # the finished ones are skipped
+        tasks = make_tasks(self._X, self._identity(study, store), study.settings.seed)  # finished ones: skipped
         started = time.perf_counter()
         rows = run_batch(task_fn, tasks, store, executor=self._backend, workers=self.workers,
                          timeout=study.analysis.timeout, resume=True, progress=self.progress)[first:]
@@ -127,7 +126,6 @@ class FidelityAnalysis:
             raise ValueError(f"{self.out} already holds runs: pass --resume to continue that analysis, or "
                              "choose another folder")
         self._check_code(store)
-        self._seed, self._done = study.settings.seed, store.done
         journal = AKMCSJournal(self.out / JOURNAL, fresh=not self.resume, log=self.log)
         self._say("emulated system ...")
         reference = prepare_reference(study, self.out)
@@ -176,9 +174,9 @@ class FidelityAnalysis:
         result.X = self._X
         self._say("time series of the best, median and worst runs")
         try:
-            series = record_series(task_fn, make_tasks(self._X, self._identity(), study.settings.seed), store,
-                                   f"{study.reliability_indicator}.value", executor=self._backend,
-                                   workers=self.workers)
+            tasks = make_tasks(self._X, self._identity(study, store), study.settings.seed)
+            series = record_series(task_fn, tasks, store, f"{study.reliability_indicator}.value",
+                                   executor=self._backend, workers=self.workers)
         except RuntimeError as error:  # a rerun that does not reproduce its stored run: say so, keep the rest
             self._say(f"warning: time series not kept: {error}")
             series = {}

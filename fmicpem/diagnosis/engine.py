@@ -239,8 +239,8 @@ class Diagnosis:
         process = LossProcess(workers.objective, others, fit, seed, workers.simulate_losses)
         p = process.run()
         if p is None:
-            fit.note += f"; the {process.runs} simulated records could not correct them (their statistics did not " \
-                        "change with the parameters)"
+            fit.note += (f"; the {process.runs} simulated records could not correct them (their statistics did "
+                         "not change with the parameters)")
             return
         fit.x = np.array([p[n]["value"] for n in fit.candidate.names])
         fit.interval = np.array([[p[n]["low"], p[n]["high"]] for n in fit.candidate.names])

@@ -102,8 +102,8 @@ def record_series(task: TaskFunction, tasks: list[Task], store: Store, indicator
     """
     by_key = {t.key: t for t in tasks}
     table = store.table()
-    ok = table[(table["status"] == "ok") & table["key"].isin(by_key)].sort_values([f"indicator.{indicator}", "index"],
-                                                   ascending=[not higher_is_better, True])
+    ok = table[(table["status"] == "ok") & table["key"].isin(by_key)]
+    ok = ok.sort_values([f"indicator.{indicator}", "index"], ascending=[not higher_is_better, True])
     if ok.empty:
         return {}
     picks = {"best": ok["key"].iloc[0], "median": ok["key"].iloc[(len(ok) - 1) // 2], "worst": ok["key"].iloc[-1]}

@@ -101,7 +101,8 @@ def load_study(path: str | Path) -> Study:
     if not 0 < study.eps_adm < 1:
         reliability.fail("eps_adm", f"must be in (0, 1), got {study.eps_adm}")
     if study.censor is not None and not study.censor < study.phi_adm:
-        reliability.fail("censor", f"must be below phi_adm = {study.phi_adm} (in the failure domain), got {study.censor}")
+        reliability.fail("censor", f"must be below phi_adm = {study.phi_adm} (in the failure domain), "
+                                   f"got {study.censor}")
     reliability.finish()
     top.finish()
     return study
