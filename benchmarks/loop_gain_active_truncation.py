@@ -7,7 +7,9 @@ For each truncation ratio, at frequencies f [Hz], the eigenvalues of G = Y_1 H Z
 linear, no drag). ``--force-filter TC``: H is a first-order low-pass 1 / (1 + i omega TC) on the measured
 force (the ``first_order`` artefact with time constant TC [s]; the studies' variant uses 0.016 s); without
 it H = 1. Also printed: from 5 Hz up, the largest |lambda| and where |lambda| >= 1 (200 log-spaced frequencies), where a loop
-delay can make the coupling marginal or unstable.
+delay can make the coupling marginal or unstable; and the delay margin (:func:`delay_margin`, 400 log-spaced
+frequencies from 0.02 to 50 Hz), the smallest total loop delay (force side plus actuation side) that makes the
+linear loop unstable.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import argparse
 
 import numpy as np
 
-from fmicpem.examples.truncation_loop import loop_eigenvalues
+from fmicpem.examples.truncation_loop import delay_margin, loop_eigenvalues
 from fmicpem.fmu import build_all
 
 FREQUENCIES = (0.2, 0.415, 1.0, 2.0, 5.0, 8.0, 10.0, 12.5, 15.0, 20.0, 25.0, 30.0, 37.5, 45.0)
@@ -30,6 +32,7 @@ def main() -> None:
     args = parser.parse_args()
     build_all()
     high = np.geomspace(5.0, 50.0, 200)
+    grid = np.geomspace(0.02, 50.0, 400)
     for alpha in args.alpha:
         lam = loop_eigenvalues(alpha, FREQUENCIES, args.force_filter)
         print(f"alpha = {alpha}, force filter {args.force_filter:g} s: f [Hz], |lambda_1|, |lambda_2|, phase [deg]")
@@ -39,6 +42,8 @@ def main() -> None:
         above = high[modulus >= 1.0]
         where = f"{above.size} of {high.size} frequencies, {above.min():.1f}-{above.max():.1f} Hz" if above.size else "none"
         print(f"  5-50 Hz: largest |lambda| {modulus.max():.3f} at {high[modulus.argmax()]:.1f} Hz; |lambda| >= 1: {where}")
+        tau, f_c = delay_margin(grid, loop_eigenvalues(alpha, grid, args.force_filter))
+        print(f"  delay margin: {tau * 1e3:.1f} ms total loop delay, at {f_c:.2f} Hz")
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@ import pytest
 
 from fmicpem import scaling
 from fmicpem.examples.active_truncation import FORCE_FILTER, signal_loss_theta, study_path
-from fmicpem.examples.truncation_loop import loop_eigenvalues
+from fmicpem.examples.truncation_loop import delay_margin, loop_eigenvalues
 from fmicpem.study import load_study, make_excitation
 from fmicpem.study.fields import StudyError
 
@@ -146,6 +146,34 @@ def test_force_filter_removes_the_marginal_delay_loop():
         assert np.all(np.abs(bare - 1.0) < 0.01) or alpha == 0.2 and np.all(bare > 0.99), (alpha, bare)
         filtered = np.abs(loop_eigenvalues(alpha, high, FORCE_FILTER)).max(axis=1)
         assert filtered.max() < 0.97, (alpha, filtered.max())
+
+
+def test_delay_margin_of_a_first_order_loop_is_its_closed_form():
+    """G = k / (1 + i omega T) (k = 3, T = 50 ms) has |G| = 1 at omega_c = sqrt(k^2 - 1) / T and phase
+    -atan(omega_c T) there, so the delay margin is (pi - atan(omega_c T)) / omega_c = 35.7 ms. A second branch
+    that never reaches modulus 1 changes nothing, and a loop below 1 everywhere has no margin to lose (inf)."""
+    k, T = 3.0, 0.05
+    f = np.geomspace(0.1, 100.0, 400)
+    g = k / (1 + 2j * np.pi * f * T)
+    omega_c = np.sqrt(k * k - 1) / T
+    tau, f_c = delay_margin(f, np.column_stack([g, 0.5 * g / k]))
+    assert tau == pytest.approx((np.pi - np.arctan(omega_c * T)) / omega_c, rel=1e-3)
+    assert f_c == pytest.approx(omega_c / (2 * np.pi), rel=1e-3)
+    assert delay_margin(f, (0.9 * g / k)[:, None]) == (np.inf, pytest.approx(np.nan, nan_ok=True))
+
+
+def test_linear_delay_margin_separates_stable_from_unstable_pure_delays():
+    """alpha = 0.2, force-filter variant: the linear loop (no drag) has a delay margin of about 103 ms at 3.9 Hz.
+    The co-simulation with pure delays split evenly and no other artefact, 30 s: 0.85 of the margin runs,
+    1.15 of it diverges (unstable before 30 s; measured at 14 s). About 15 s."""
+    grid = np.geomspace(0.02, 50.0, 200)
+    tau, f_c = delay_margin(grid, loop_eigenvalues(0.2, grid, FORCE_FILTER))
+    assert 0.09 < tau < 0.12 and 3.0 < f_c < 5.0, (tau, f_c)
+    study = load_study(study_path(0.2, "force_filter")).with_settings(t_end=30.0)
+    status = {}
+    for k in (0.85, 1.15):
+        status[k] = study.run(dict(zip(study.names, study.nominal), delay_f=k * tau / 2, delay_v=k * tau / 2)).status
+    assert status == {0.85: "ok", 1.15: "unstable"}, status
 
 
 def test_force_filter_variant_stabilises_a_delay_that_diverges_without_it():

@@ -34,3 +34,29 @@ def loop_eigenvalues(alpha: float, frequencies: Sequence[float] | np.ndarray,
         support = d2[:2, :2] - d2[:2, 2:] @ np.linalg.solve(d2[2:, 2:], d2[2:, :2])
         out.append(np.linalg.eigvals(y1 @ (support / (1j * w))) / (1 + 1j * w * force_filter))
     return np.array(out)
+
+
+def delay_margin(frequencies: Sequence[float] | np.ndarray, eigenvalues: np.ndarray) -> tuple[float, float]:
+    """Smallest total loop delay tau* [s] that puts the loop det(I + G e^{-i omega tau}) = 0 on the imaginary axis,
+    and its frequency [Hz], from the eigenvalues of G (``eigenvalues``, shape (n, k), e.g. from
+    :func:`loop_eigenvalues`) on an increasing grid ``frequencies`` [Hz]; (inf, nan) when no eigenvalue modulus
+    crosses 1 on the grid.
+
+    A root on the axis needs lambda(omega) e^{-i omega tau} = -1 for one eigenvalue: |lambda| = 1 at omega_c and
+    omega_c tau = arg lambda(omega_c) + pi (mod 2 pi). The undelayed loop is assumed stable (the emulated system),
+    so as the delay grows from 0 the first such tau is where it turns unstable: the delay margin. Eigenvalues are
+    sorted by modulus at each frequency, and each crossing of 1 is located by linear interpolation of the modulus
+    and phase between grid points, so the grid must resolve G's resonances."""
+    f = np.asarray(frequencies, float)
+    lam = np.take_along_axis(eigenvalues, np.argsort(np.abs(eigenvalues), axis=1), axis=1)
+    best = (np.inf, np.nan)
+    for branch in lam.T:
+        excess = np.abs(branch) - 1.0
+        for i in np.flatnonzero(np.sign(excess[:-1]) != np.sign(excess[1:])):
+            s = excess[i] / (excess[i] - excess[i + 1])
+            phase = np.angle(branch[i]) + s * np.angle(branch[i + 1] / branch[i])
+            omega = 2 * np.pi * (f[i] + s * (f[i + 1] - f[i]))
+            tau = np.mod(phase + np.pi, 2 * np.pi) / omega
+            if tau < best[0]:
+                best = (float(tau), omega / (2 * np.pi))
+    return best
