@@ -36,7 +36,7 @@ def main(n: int = 16, rounds: int = 3) -> None:
     order = [(1, 2) if r % 2 == 0 else (2, 1) for r in range(rounds)]
     with tempfile.TemporaryDirectory() as tmp, open_backend("local", 1) as one, open_backend("local", 2) as two:
         task = functools.partial(run_task, study_path=str(STUDY), stop_time=None,
-                                 reference=str(prepare_reference(study, Path(tmp))))
+                                 reference=str(prepare_reference(study, Path(tmp), "bench")))
         backends, results, indicators = {1: one, 2: two}, [], set()
         for r, pair in enumerate(order):
             wall = {}

@@ -151,19 +151,59 @@ def test_changing_only_the_reliability_table_reruns_no_design_point(study, analy
     after = dict(db.execute("select key, finished from runs").fetchall())
     assert all(after[k] == v for k, v in finished.items()) and len(after) == len(finished)
 
-    legacy = hashlib.sha256(study.read_bytes() + repr(None).encode()).hexdigest()[:16]
-    rows = db.execute('select key, "index", theta from runs').fetchall()
-    old = {}  # stored key -> the key the whole-file identity gives (make_tasks' rule, study seed 0)
-    for key, index, theta in rows:
-        identity = json.dumps([legacy, 0, index, tuple(float(x) for x in json.loads(theta))])
-        old[key] = f"{index:05d}-{hashlib.sha256(identity.encode()).hexdigest()[:12]}"
-    db.executemany("update runs set key = ? where key = ?", [(v, k) for k, v in old.items()])
-    db.commit()
-    messages = []
-    FidelityAnalysis(study, out, resume=True, budget=0, log=messages.append).run()
-    again = dict(db.execute("select key, finished from runs").fetchall())
-    assert all(again[old[k]] == v for k, v in finished.items()) and len(again) == len(finished)
-    assert any("older fmicpem" in m for m in messages), messages
+    older = (hashlib.sha256(study.read_bytes() + repr(None).encode()).hexdigest()[:16],  # the whole study file
+             run_identity(study))  # without the input fingerprint
+    for identity in older:
+        rows = db.execute('select key, "index", theta from runs').fetchall()
+        old = {}  # stored key -> the key the older identity gives (make_tasks' rule, study seed 0)
+        for key, index, theta in rows:
+            text = json.dumps([identity, 0, index, tuple(float(x) for x in json.loads(theta))])
+            old[key] = f"{index:05d}-{hashlib.sha256(text.encode()).hexdigest()[:12]}"
+        db.executemany("update runs set key = ? where key = ?", [(v, k) for k, v in old.items()])
+        db.commit()
+        messages = []
+        FidelityAnalysis(study, out, resume=True, budget=0, log=messages.append).run()
+        again = dict(db.execute("select key, finished from runs").fetchall())
+        assert sorted(again.values()) == sorted(finished.values()) and len(again) == len(finished)
+        assert any("older fmicpem" in m for m in messages), messages
+
+
+def test_a_folder_of_the_study_before_its_system_file_changed_is_refused_and_kept(tmp_path):
+    """The run keys hash the files the study reads (input_fingerprint): after the system file's damping c of
+    Sigma1 changes in place, a resume into the folder stops with a one-line error naming it, before anything
+    there is overwritten (runs, emulated run); a new folder gets other phi values and another emulated-run
+    identity; restoring the file resumes the first folder without running anything again."""
+    from fmicpem.analysis import FidelityAnalysis
+    from fmicpem.execution import StudyFolderError
+
+    ssd = (ROOT / "models" / "oscillator" / "system.ssd").read_text()
+    fmu = (ROOT / "fmus" / "build" / "Oscillator.fmu").as_posix()
+    ssd = ssd.replace('source="../../fmus/build/Oscillator.fmu"', f'source="{fmu}"')
+    assert ssd.count('<ssv:Real value="0.02"/>') == 2
+    (tmp_path / "system.ssd").write_text(ssd)
+    text = (ROOT / "models" / "oscillator" / "study.toml").read_text().replace("stop_time = 100.0", "stop_time = 4.0")
+    head, _, _ = text.partition("[analysis]")
+    study = tmp_path / "study.toml"
+    study.write_text(head + "[analysis]\ninitial_size = 4\ndoublings = 0\nbudget = 0\n")
+
+    def run(out: Path, **kwargs) -> tuple[dict, dict]:
+        summary = FidelityAnalysis(study, out, workers=1, budget=0, **kwargs).run().summary
+        db = sqlite3.connect(out / "runs.sqlite")
+        return dict(db.execute("select key, finished from runs").fetchall()), summary["indicators"]["phi"]
+
+    first, phi = run(tmp_path / "a")
+    emulated = {name: (tmp_path / "a" / name).read_bytes() for name in ("emulated.id", "emulated.pkl")}
+    (tmp_path / "system.ssd").write_text(ssd.replace('<ssv:Real value="0.02"/>', '<ssv:Real value="0.05"/>', 1))
+    with pytest.raises(StudyFolderError, match=f"{tmp_path / 'a'} holds 4 runs of another study, or of this one "
+                                               "before its settings, system file"):
+        run(tmp_path / "a", resume=True)
+    assert {name: (tmp_path / "a" / name).read_bytes() for name in emulated} == emulated
+    other, changed = run(tmp_path / "b")
+    assert not set(other) & set(first) and changed["mean"] != phi["mean"]
+    assert (tmp_path / "b" / "emulated.id").read_bytes() != emulated["emulated.id"]
+    (tmp_path / "system.ssd").write_text(ssd)
+    again, restored = run(tmp_path / "a", resume=True)
+    assert again == first and restored["mean"] == phi["mean"]
 
 
 def test_unstable_runs_are_left_out_of_the_pce_and_counted_as_failures_by_the_reliability_step():

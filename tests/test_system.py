@@ -163,6 +163,7 @@ def test_foreign_ssd_without_annotations_loads() -> None:
         ChainSpec(lt2, [lt2], [ArtefactSpec("gain", {"factor": -1.0}), ArtefactSpec("bias", {"value": 0.5})]),
     ])
     assert system.fmu_path("mass1") == (DATA / "resources" / "mass1.fmu").resolve()
+    assert system.sources == (DATA / "foreign.ssd", DATA / "resources" / "mass2.ssv")  # what input_fingerprint reads
 
 
 def test_unsupported_foreign_constructs_are_named(tmp_path: Path) -> None:

@@ -27,12 +27,13 @@ from pathlib import Path
 
 import numpy as np
 
-from fmicpem.analysis.fingerprint import code_fingerprint
+from fmicpem.analysis.fingerprint import code_fingerprint, input_fingerprint
 from fmicpem.analysis.runs import open_study, prepare_reference, run_task
 from fmicpem.analysis.report import write_report
 from fmicpem.analysis.summary import summarise
 from fmicpem.analysis.values import indicator_values
-from fmicpem.execution import Store, make_tasks, record_series, run_batch
+from fmicpem.execution import Store, StudyFolderError, make_tasks, record_series, run_batch
+from fmicpem.execution.tasks import task_key
 from fmicpem.execution.backends import Backend, open_backend
 from fmicpem.fidelity.indicators import PHI_MIN
 from fmicpem.study import Study
@@ -86,32 +87,40 @@ class FidelityAnalysis:
     progress: Callable | None = None
     _X: np.ndarray = field(init=False, repr=False)
     _backend: Backend = field(init=False, repr=False)
-    _id: str | None = field(default=None, init=False, repr=False)
+    _id: str = field(default="", init=False, repr=False)
 
     def _say(self, text: str) -> None:
         if self.log is not None:
             self.log(text)
 
-    def _identity(self, study: Study, store: Store) -> str:
-        """What the run keys are made from: :func:`run_identity`, or for runs stored by an older fmicpem (on
-        resume) the hash of the whole study file that it used, checked once on the first design point."""
-        if self._id is None:
-            self._id = run_identity(self.study_path, self.stop_time)
-            whole = Path(self.study_path).read_bytes() + repr(self.stop_time).encode()
-            legacy = hashlib.sha256(whole).hexdigest()[:16]
-            done = store.done()
-            first = (lambda identity: make_tasks(self._X[:1], identity, study.settings.seed)[0].key)
-            if done and first(self._id) not in done and first(legacy) in done:
-                self._say("the stored runs are keyed by the whole study file (an older fmicpem): reused; a change "
-                          "to the file's [reliability] or [analysis] table will run them again")
-                self._id = legacy
-        return self._id
+    def _identity(self, study: Study, store: Store, current: str) -> str:
+        """What the run keys are made from: ``current`` (:func:`run_identity`), or for a folder of an older
+        fmicpem (on resume) what that one made them from, recognised on a stored run; StudyFolderError when the
+        stored runs are of another study, or of this one before its input files changed."""
+        stored = store.records()
+        if not stored:
+            return current
+        row = stored[0]
+        whole = Path(self.study_path).read_bytes() + repr(self.stop_time).encode()
+        candidates = {"": current,
+                      "without the contents of the files the study reads": run_identity(self.study_path,
+                                                                                         self.stop_time),
+                      "by the whole study file": hashlib.sha256(whole).hexdigest()[:16]}
+        for how, identity in candidates.items():
+            if task_key(identity, study.settings.seed, row["index"], row["theta"]) == row["key"]:
+                if how:
+                    self._say(f"the stored runs are keyed {how} (an older fmicpem): reused; a change to the study's "
+                              "input files or to the file's [reliability] or [analysis] table will run them again")
+                return identity
+        raise StudyFolderError(f"{store.folder} holds {len(stored)} runs of another study, or of this one before "
+                               "its settings, system file, parameter files or excitation data changed: choose another "
+                               "folder")
 
     def _evaluate(self, study: Study, store: Store, task_fn, X_new: np.ndarray) -> list[dict]:  # noqa: ANN001
         """Co-simulate the new points (appended to every point so far, so keys and seeds follow the order)."""
         first = len(self._X)
         self._X = np.vstack([self._X, X_new]) if first else np.asarray(X_new, float)
-        tasks = make_tasks(self._X, self._identity(study, store), study.settings.seed)  # finished ones: skipped
+        tasks = make_tasks(self._X, self._id, study.settings.seed)  # finished ones: skipped
         started = time.perf_counter()
         rows = run_batch(task_fn, tasks, store, executor=self._backend, workers=self.workers,
                          timeout=study.analysis.timeout, resume=True, progress=self.progress)[first:]
@@ -125,10 +134,12 @@ class FidelityAnalysis:
         if store.done() and not self.resume:
             raise ValueError(f"{self.out} already holds runs: pass --resume to continue that analysis, or "
                              "choose another folder")
+        current = run_identity(self.study_path, self.stop_time, input_fingerprint(study))
+        self._id = self._identity(study, store, current)
         self._check_code(store)
         journal = AKMCSJournal(self.out / JOURNAL, fresh=not self.resume, log=self.log)
         self._say("emulated system ...")
-        reference = prepare_reference(study, self.out)
+        reference = prepare_reference(study, self.out, current)
         task_fn = functools.partial(run_task, study_path=str(Path(self.study_path).resolve()),
                                     stop_time=self.stop_time, reference=str(reference))
         with open_backend(self.executor, self.workers) as self._backend:  # one pool for every batch and fit
@@ -174,7 +185,7 @@ class FidelityAnalysis:
         result.X = self._X
         self._say("time series of the best, median and worst runs")
         try:
-            tasks = make_tasks(self._X, self._identity(study, store), study.settings.seed)
+            tasks = make_tasks(self._X, self._id, study.settings.seed)
             series = record_series(task_fn, tasks, store, f"{study.reliability_indicator}.value",
                                    executor=self._backend, workers=self.workers)
         except RuntimeError as error:  # a rerun that does not reproduce its stored run: say so, keep the rest
@@ -205,17 +216,18 @@ class FidelityAnalysis:
         return np.where(np.isfinite(y), y, PHI_MIN)  # a failed run counts as unstable (conservative)
 
 
-def run_identity(study_path: str | os.PathLike, stop_time: float | None = None) -> str:
+def run_identity(study_path: str | os.PathLike, stop_time: float | None = None, inputs: str = "") -> str:
     """Hash of what a co-simulation run of the study computes: its file without the tables that only the
     analysis or the diagnosis read ([reliability], [diagnosis], and [analysis] but its ``timeout``), as
-    canonical JSON, and ``stop_time``. Run keys are made from it, so that changing phi_adm, the AK-MCS budget or
-    a censor does not run the design again."""
+    canonical JSON, ``stop_time`` and the study's :func:`input_fingerprint` (``inputs``; empty for the keys of
+    fmicpem before it). Run keys are made from it, so that changing phi_adm, the AK-MCS budget or a censor does
+    not run the design again, and changing the system or excitation files does."""
     raw = read_toml(Path(study_path), "study file")
     raw.pop("reliability", None), raw.pop("diagnosis", None)
     analysis = raw.pop("analysis", {})
     if "timeout" in analysis:
         raw["analysis"] = {"timeout": analysis["timeout"]}
-    text = json.dumps(raw, sort_keys=True, default=str) + repr(stop_time)
+    text = json.dumps(raw, sort_keys=True, default=str) + repr(stop_time) + inputs
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

@@ -1,9 +1,12 @@
-"""The ``code`` fingerprint stored with every run: which fmicpem sources and FMUs produced it.
+"""Fingerprints of what produced a run: the code (fmicpem and the FMUs) and the study's input files.
 
-A resumed analysis reuses stored runs on the assumption that the code is unchanged; the fingerprint lets it
-check. It hashes the fmicpem package's ``*.py`` files (sorted relative paths and contents) and every FMU the
-system uses (the archive members' names and contents, not the zip's bytes: rebuilding an FMU from the same
-sources changes only the members' timestamps).
+The ``code`` fingerprint is stored with every run. A resumed analysis reuses stored runs on the assumption that
+the code is unchanged; the fingerprint lets it check. It hashes the fmicpem package's ``*.py`` files (sorted
+relative paths and contents) and every FMU the system uses (the archive members' names and contents, not the
+zip's bytes: rebuilding an FMU from the same sources changes only the members' timestamps).
+
+The ``input`` fingerprint enters the run keys: a run whose system file, parameter files or excitation data
+changed is a different run.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ from itertools import chain
 from pathlib import Path
 
 import fmicpem
+from fmicpem.study import Study
 from fmicpem.system.model import System
 
 PACKAGE = Path(fmicpem.__file__).resolve().parent
@@ -38,4 +42,18 @@ def code_fingerprint(system: System) -> str:
     fmus = sorted({system.fmu_path(c.name) for c in system.components})
     for part in chain(_package(), *map(_fmu, fmus)):
         h.update(part)
+    return h.hexdigest()[:LENGTH]
+
+
+def input_fingerprint(study: Study) -> str:
+    """First 12 hex digits of SHA-256 over the files the study's system was read from (the ``.ssd`` or ``.ssp``
+    and the parameter files it references, in reading order) and the samples of its CSV excitations (by input)."""
+    h = hashlib.sha256()
+    for path in study.system.sources:
+        h.update(Path(path).read_bytes() + b"\0")
+    for port in sorted(study.excitation):
+        tau = study.excitation[port]
+        for term in getattr(tau, "terms", (tau,)):
+            for array in term.samples or ():
+                h.update(port.encode() + b"\0" + array.tobytes())
     return h.hexdigest()[:LENGTH]

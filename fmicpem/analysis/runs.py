@@ -17,6 +17,7 @@ from fmicpem.study import Study, load_study
 from fmicpem.study.summary import run_summary
 
 REFERENCE = "emulated.pkl"
+REFERENCE_IDENTITY = "emulated.id"  # the run identity the emulated run was made for
 
 
 @lru_cache(maxsize=4)
@@ -35,14 +36,17 @@ def open_study(path: str | Path, stop_time: float | None = None) -> Study:
     return _study(str(Path(path).resolve()), stop_time, None)
 
 
-def prepare_reference(study: Study, folder: Path) -> Path:
-    """Co-simulate (or reuse) the emulated run and store it in ``folder`` for the workers."""
-    path = folder / REFERENCE
-    if not path.exists():
+def prepare_reference(study: Study, folder: Path, identity: str) -> Path:
+    """Co-simulate the emulated run and store it in ``folder`` for the workers, or reuse the one stored there
+    for the same run ``identity`` (:func:`fmicpem.analysis.run_identity`; a folder of an older fmicpem,
+    without the identity file, is trusted)."""
+    path, tag = folder / REFERENCE, folder / REFERENCE_IDENTITY
+    if not path.exists() or tag.exists() and tag.read_text().strip() != identity:
         result = study.emulated_result()
         with atomic_path(path) as partial, open(partial, "wb") as f:
             pickle.dump(result, f)
         result.save(folder / "emulated.csv")
+        tag.write_text(identity + "\n")
     return path
 
 

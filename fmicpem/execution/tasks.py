@@ -45,7 +45,11 @@ def make_tasks(thetas: Iterable[Sequence[float]], study: str, study_seed: int) -
     tasks = []
     for index, row in enumerate(thetas):
         theta = tuple(float(x) for x in row)
-        identity = json.dumps([study, int(study_seed), index, theta])
-        key = f"{index:05d}-{hashlib.sha256(identity.encode()).hexdigest()[:12]}"
-        tasks.append(Task(key, index, theta, task_seed(study_seed, index)))
+        tasks.append(Task(task_key(study, study_seed, index, theta), index, theta, task_seed(study_seed, index)))
     return tasks
+
+
+def task_key(study: str, study_seed: int, index: int, theta: Sequence[float]) -> str:
+    """The key :func:`make_tasks` gives design row ``index`` with values ``theta``."""
+    identity = json.dumps([study, int(study_seed), index, tuple(float(x) for x in theta)])
+    return f"{index:05d}-{hashlib.sha256(identity.encode()).hexdigest()[:12]}"

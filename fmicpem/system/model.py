@@ -144,7 +144,8 @@ class System:
     """Substructures, their interconnections, the artefact chains and power bonds of a CPEM.
 
     ``abs_tol``/``rel_tol`` are the default convergence thresholds of :class:`Connection`. ``origin`` is the
-    file the system was read from (``.ssd`` or ``.ssp``); it is not part of the description (not compared).
+    file the system was read from (``.ssd`` or ``.ssp``) and ``sources`` every file read for it (``origin`` and
+    the parameter files it references); neither is part of the description (not compared).
     """
 
     name: str
@@ -155,6 +156,7 @@ class System:
     abs_tol: float = 1e-6
     rel_tol: float = 1e-6
     origin: Path | None = field(default=None, compare=False, repr=False)
+    sources: tuple[Path, ...] = field(default=(), compare=False, repr=False)
 
     def component(self, name: str) -> Component:
         """The component called ``name``."""

@@ -202,12 +202,13 @@ class _Reader:
         self.path = path
         self.archive = zipfile.is_zipfile(path)
         self.label = f"{path}!{SSD_IN_SSP}" if self.archive else str(path)
+        self.sources = [path]  # files read (an archive counts once)
 
     def read(self) -> System:
         root = self._parse(self._resource(SSD_IN_SSP if self.archive else None), self.label)
         self._check_schema(root, "SystemStructureDescription.xsd", self.label)
         system = self._system(root.find("ssd:System", NS))
-        system.origin = self.path
+        system.origin, system.sources = self.path, tuple(self.sources)
         try:
             system.validate()
         except SystemDescriptionError as error:
@@ -220,7 +221,10 @@ class _Reader:
             if self.archive:
                 with zipfile.ZipFile(self.path) as zf:
                     return zf.read(str(PurePosixPath(unquote(source))))
-            return (self.path.parent / unquote(source) if source else self.path).read_bytes()
+            path = self.path.parent / unquote(source) if source else self.path
+            if source:
+                self.sources.append(path)
+            return path.read_bytes()
         except (OSError, KeyError) as error:
             raise SystemDescriptionError(f"{self.label}: cannot read {source or ''}: {error}") from None
 
