@@ -47,13 +47,15 @@ def run_study(alpha: float, out: Path, workers: int, budget: int | None, variant
     if (out / "runs.sqlite").exists():
         cmd.append("--resume")
     env = dict(os.environ, OMP_NUM_THREADS="1")
-    timed = ["/usr/bin/time", "-v", *cmd] if Path("/usr/bin/time").exists() else cmd
+    report = out.parent / f".time_alpha_{alpha}.txt"  # /usr/bin/time's report; the child's progress shows on stderr
+    timed = ["/usr/bin/time", "-v", "-o", str(report), *cmd] if Path("/usr/bin/time").exists() else cmd
+    out.parent.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    proc = subprocess.run(timed, env=env, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.run(timed, env=env)
     wall = time.perf_counter() - start
     if proc.returncode != 0:
-        sys.exit(f"alpha = {alpha}: fmicpem fidelity failed:\n{proc.stderr[-2000:]}")
-    peak = re.search(r"Maximum resident set size \(kbytes\): (\d+)", proc.stderr)
+        sys.exit(f"alpha = {alpha}: fmicpem fidelity failed (exit status {proc.returncode}; its message is above)")
+    peak = re.search(r"Maximum resident set size \(kbytes\): (\d+)", report.read_text()) if report.exists() else None
     return {"wall_s": wall, "peak_mib": int(peak.group(1)) / 1024 if peak else None}
 
 
