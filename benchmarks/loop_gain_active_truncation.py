@@ -9,7 +9,8 @@ force (the ``first_order`` artefact with time constant TC [s]; the studies' vari
 it H = 1. Also printed: from 5 Hz up, the largest |lambda| and where |lambda| >= 1 (200 log-spaced frequencies), where a loop
 delay can make the coupling marginal or unstable; and the delay margin (:func:`delay_margin`, 400 log-spaced
 frequencies from 0.02 to 50 Hz), the smallest total loop delay (force side plus actuation side) that makes the
-linear loop unstable. ``--time-domain T`` checks the margin on the study files (the force-filter variant when
+linear loop unstable, without and with the drag linearised about the static shape in the current
+(:func:`drag_damping`). ``--time-domain T`` checks the margin on the study files (the force-filter variant when
 TC is its 0.016 s, the Table 5.1 files when TC = 0): co-simulations of T seconds with pure delays of k tau* / 2 on
 each side and no other artefact, k = 0.85, 1.15, 1.5, each with its status and the time it reached.
 """
@@ -53,7 +54,9 @@ def main() -> None:
         where = f"{above.size} of {high.size} frequencies, {above.min():.1f}-{above.max():.1f} Hz" if above.size else "none"
         print(f"  5-50 Hz: largest |lambda| {modulus.max():.3f} at {high[modulus.argmax()]:.1f} Hz; |lambda| >= 1: {where}")
         tau, f_c = delay_margin(grid, loop_eigenvalues(alpha, grid, args.force_filter))
-        print(f"  delay margin: {tau * 1e3:.1f} ms total loop delay, at {f_c:.2f} Hz")
+        dragged, f_d = delay_margin(grid, loop_eigenvalues(alpha, grid, args.force_filter, drag=True))
+        print(f"  delay margin: {tau * 1e3:.1f} ms total loop delay, at {f_c:.2f} Hz; with the drag linearised in "
+              f"the current: {dragged * 1e3:.1f} ms, at {f_d:.2f} Hz")
         if args.time_domain:
             study = load_study(study_path(alpha, variants[args.force_filter])).with_settings(t_end=args.time_domain)
             for k in MARGIN_FACTORS:

@@ -7,7 +7,9 @@ import pytest
 
 from fmicpem import scaling
 from fmicpem.examples.active_truncation import FORCE_FILTER, signal_loss_theta, study_path
-from fmicpem.examples.truncation_loop import delay_margin, loop_eigenvalues
+from fmicpem.examples.truncation_loop import delay_margin, drag_damping, loop_eigenvalues
+from fmicpem.examples.active_truncation import segment_parameters
+from fmicpem.substructures import analyse_cable
 from fmicpem.study import load_study, make_excitation
 from fmicpem.study.fields import StudyError
 
@@ -160,6 +162,26 @@ def test_delay_margin_of_a_first_order_loop_is_its_closed_form():
     assert tau == pytest.approx((np.pi - np.arctan(omega_c * T)) / omega_c, rel=1e-3)
     assert f_c == pytest.approx(omega_c / (2 * np.pi), rel=1e-3)
     assert delay_margin(f, (0.9 * g / k)[:, None]) == (np.inf, pytest.approx(np.nan, nan_ok=True))
+
+
+def test_linearised_drag_damps_the_transverse_loop_and_raises_the_alpha_0_8_margin():
+    """drag_damping: symmetric, positive semi-definite, zero without current, within 5 % proportional to C_d
+    (the static shape in the current moves with C_d). In the loop it changes only the transverse eigenvalue branch, which raises the force-filter margin at
+    alpha = 0.8 from 83 to about 95 ms (the design's unstable runs start at 90.8 ms total delay) and leaves
+    alpha = 0.5's (the axial branch, 130 ms) as it is."""
+    lower, upper = segment_parameters(0.8)
+    analysis = analyse_cable(upper, 1)
+    d = drag_damping(analysis)
+    assert np.allclose(d, d.T) and np.linalg.eigvalsh(d).min() > -1e-9 * np.abs(d).max() and np.trace(d) > 0
+    assert not drag_damping(analyse_cable({**upper, "current_surface": 0.0}, 1)).any()
+    doubled = drag_damping(analyse_cable({**upper, "drag_coefficient": 3.2}, 1)) - 2 * d  # the shape moves a little
+    assert np.linalg.norm(doubled) < 0.05 * np.linalg.norm(2 * d)
+    grid = np.geomspace(0.02, 50.0, 200)
+    bare = delay_margin(grid, loop_eigenvalues(0.8, grid, FORCE_FILTER))[0]
+    dragged = delay_margin(grid, loop_eigenvalues(0.8, grid, FORCE_FILTER, drag=True))[0]
+    assert 0.080 < bare < 0.086 and 0.090 < dragged < 0.100, (bare, dragged)
+    half = [delay_margin(grid, loop_eigenvalues(0.5, grid, FORCE_FILTER, drag=drag))[0] for drag in (False, True)]
+    assert half[0] == pytest.approx(half[1], abs=1e-4), half
 
 
 def test_linear_delay_margin_separates_stable_from_unstable_pure_delays():
