@@ -291,6 +291,30 @@ def test_resume_from_the_journal_replays_steps_without_fitting(tmp_path, fits):
     assert path.read_text() == "" and len(fits) == 1  # a fresh journal is empty: nothing to replay
 
 
+def test_the_trend_is_reselected_only_when_the_evaluations_grew_by_trend_growth(monkeypatch):
+    """16 initial points, K = 8, 7 fits on N = 16, 24, ..., 64 evaluations. The trend's sparse PCE is selected at
+    the first step and again at the first N >= (1 + trend_growth) N_last, on the first N points: with 0.25 at
+    N = 16, 24, 32, 40, 56 (the final PCK's trend was selected on 56 points); with 1.0 at 16, 32, 64; with 0 at
+    every step. Each run's interval (budget spent) holds the crude-MC P_f 4.389e-3 (benchmarks/README) and its
+    estimate is within 10 % of it (measured: 4.58e-3, 4.52e-3, 4.66e-3)."""
+    selected = []
+    original = SparsePCE.fit
+
+    def counting(self, X, Y):
+        selected.append(len(X))
+        return original(self, X, Y)
+
+    monkeypatch.setattr(SparsePCE, "fit", counting)
+    for growth, sizes in ((0.25, [16, 24, 32, 40, 56]), (1.0, [16, 32, 64]), (0.0, [16, 24, 32, 40, 48, 56, 64])):
+        del selected[:]
+        result = run(four_branch, [], budget=48, n_mc_initial=50_000, chunk_size=50_000, trend_growth=growth)
+        assert len(result.history) == 7 and selected == sizes, (growth, selected)
+        assert result.pck.pce.n == sizes[-1] and len(result.Y) == 64
+        assert result.ci[0] <= 4.389e-3 <= result.ci[1] and abs(result.pf / 4.389e-3 - 1) < 0.1, (growth, result.pf)
+    with pytest.raises(ValueError, match="trend_growth must be >= 0"):
+        AKMCS(DIST, LimitState(0.0), trend_growth=-0.1)
+
+
 def test_journal_mismatch_recomputes_from_that_step_with_a_warning(tmp_path, fits):
     """A journal step whose basis differs is never reused: other settings (tolerance) or another seed
     invalidate it from step 0, other values of phi from the step that first sees them; one warning line

@@ -1,7 +1,8 @@
 """Step 3: adaptive PC-Kriging Monte Carlo simulation (AK-MCS) for P_f = P[theta in D_f] (thesis Sec. 2.3.4,
 Eqs. 2.49-2.55, 3.9; Secs. 3.2.3, 3.3.3, 5.1.4).
 
-Each step refits the sparse PCE and the PC-Kriging on all evaluations, predicts phi on a Monte Carlo
+Each step refits the PC-Kriging on all evaluations (its trend basis, a sparse PCE selected by LARS, is selected
+again once the evaluations have grown by ``trend_growth`` since its last selection), predicts phi on a Monte Carlo
 population S of theta and counts, with g the limit-state margin (:class:`LimitState`) and k = Phi^-1(1 -
 delta / 2): P_f from mu_g <= 0 (2.49), P_f^+ from D_f^+ = {mu_g - k sigma <= 0} (2.53) and P_f^- from
 D_f^- = {mu_g + k sigma <= 0} (2.54). It stops when P_f^+ - P_f^- <= ``tolerance`` P_f (thesis: 5 % in Sec.
@@ -56,7 +57,7 @@ from fmicpem.atomic import write_text_atomic
 from fmicpem.uq._rng import child_seed, rng as _rng
 from fmicpem.uq.design import check_independent
 from fmicpem.uq.limit_state import LimitState
-from fmicpem.uq.pce import _as_xy
+from fmicpem.uq.pce import SparsePCE, _as_xy
 from fmicpem.uq.pck import PCK, PCKResult, joined
 
 Evaluate = Callable[[np.ndarray], np.ndarray]
@@ -115,8 +116,9 @@ def select_batch(points: np.ndarray, pm: np.ndarray, in_margin: np.ndarray, k: i
 @dataclass(frozen=True)
 class AKMCSStep:
     """One AK-MCS step: the PCK on ``n_evaluations`` points, P_f and its bounds on ``n_mc`` points,
-    sampling ``cov`` of P_f, combined ``ci``, points in the margin, ``streak`` consecutive steps up to this one
-    meeting the stop rule, points then added and how."""
+    sampling ``cov`` of P_f, combined ``ci``, points in the margin, the corrected LOO error of the trend's PCE
+    (``pce_loo``, on the evaluations it was selected on), ``streak`` consecutive steps up to this one meeting
+    the stop rule, points then added and how."""
 
     step: int
     n_evaluations: int
@@ -306,7 +308,12 @@ class AKMCS:
     first); ``censor``: a value of phi in the failure domain at which the responses are clipped before each
     fit (None: not clipped). P_f depends only on the sign of the margin, which clipping inside the failure
     domain does not change; what it removes is the cliff between finite values and runs that diverged and
-    were capped far below (a Kriging cannot follow one, and its margin then never narrows).
+    were capped far below (a Kriging cannot follow one, and its margin then never narrows). ``trend_growth``:
+    the trend's sparse PCE is selected (degree scan, LARS) at the first step and again at the first step with
+    at least (1 + trend_growth) times the evaluations of its last selection, on the evaluations up to then;
+    between, the steps keep its basis and each Gaussian-process fit re-estimates the trend's coefficients on
+    all evaluations (0: select at every step). The selection is the costly part of a step at a few hundred
+    evaluations in 12 dimensions (about a minute at 600), and what it picks changes little from step to step.
     """
 
     distribution: ot.Distribution
@@ -325,8 +332,11 @@ class AKMCS:
     seed: int = 0
     stop_steps: int = 2
     censor: float | None = None
+    trend_growth: float = 0.25
 
     def __post_init__(self) -> None:
+        if not self.trend_growth >= 0:
+            raise ValueError(f"AKMCS: trend_growth must be >= 0, got {self.trend_growth}")
         if self.censor is not None and not self.limit_state.margin(self.censor) < 0:
             raise ValueError(f"AKMCS: censor must lie in the failure domain of {self.limit_state}, got {self.censor}")
         if self.stop_steps < 1:
@@ -455,13 +465,19 @@ class AKMCS:
         spread = np.asarray(self.distribution.getStandardDeviation())
         history: list[AKMCSStep] = []
         added, step, streak, chunks, scale = 0, 0, 0, self._initial_chunks, None
+        trend, trend_n = None, len(Y)  # the trend's PCE, and the evaluations it is (to be) selected on
         while True:
             k = min(self.batch_size, self.budget - added)
             basis = self._basis(X, Y, k)
             done = journal.replay(step, basis) if journal is not None and k > 0 else None
+            if len(Y) >= (1 + self.trend_growth) * trend_n:
+                trend_n = len(Y)
             if done is None:
+                if trend is None or trend.n != trend_n:  # (re)selected on the first trend_n evaluations
+                    selector = fitter.pce or SparsePCE(self.distribution)
+                    trend = selector.fit(X[:trend_n], self._censored(Y[:trend_n]))
                 model = replace(fitter, seed=child_seed(self.seed, 3, step)).fit(
-                    X, self._censored(Y), start_scale=scale, executor=executor)
+                    X, self._censored(Y), pce_result=trend, start_scale=scale, executor=executor)
                 entry, scan = self._assess(model, step, len(Y), chunks, streak, executor)
                 if entry.streak >= self.stop_steps or k <= 0:
                     history.append(entry)

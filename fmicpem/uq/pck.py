@@ -142,8 +142,9 @@ class PCK:
 
     def fit(self, X: np.ndarray, Y: np.ndarray, pce_result: PCEResult | None = None,
             start_scale: np.ndarray | None = None, executor: Executor | None = None) -> PCKResult:
-        """The PC-Kriging fitted on X (n, d), Y (n,). ``pce_result``: a PCE already fitted on (X, Y) to take the
-        trend from; ``start_scale``: an extra starting point (e.g. the previous AK-MCS step's scales);
+        """The PC-Kriging fitted on X (n, d), Y (n,). ``pce_result``: a PCE to take the trend's basis from
+        (fitted on (X, Y) or on a part of it: the Gaussian-process fit estimates the trend's coefficients on
+        all of X, Y); ``start_scale``: an extra starting point (e.g. the previous AK-MCS step's scales);
         ``executor``: anything with ``concurrent.futures``' ``submit`` (e.g. a process pool) to run the starts
         on, one task each (:func:`_best_of_starts`: bitwise the same result); None runs ot.MultiStart here."""
         X, Y = _as_xy(X, Y)
