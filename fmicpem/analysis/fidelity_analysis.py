@@ -102,15 +102,16 @@ class FidelityAnalysis:
             return current
         row = stored[0]
         whole = Path(self.study_path).read_bytes() + repr(self.stop_time).encode()
-        candidates = {"": current,
-                      "without the contents of the files the study reads": run_identity(self.study_path,
-                                                                                         self.stop_time),
-                      "by the whole study file": hashlib.sha256(whole).hexdigest()[:16]}
-        for how, identity in candidates.items():
+        unnoticed = "a change to the study's system, parameter or excitation files goes unnoticed in this folder"
+        candidates = {current: "",  # identity -> what a resume with it says
+                      run_identity(self.study_path, self.stop_time): "keyed without the contents of the files the "
+                      f"study reads (an older fmicpem): reused; {unnoticed}",
+                      hashlib.sha256(whole).hexdigest()[:16]: "keyed by the whole study file (an older fmicpem): "
+                      f"reused; a change to any part of the study file runs them again, and {unnoticed}"}
+        for identity, note in candidates.items():
             if task_key(identity, study.settings.seed, row["index"], row["theta"]) == row["key"]:
-                if how:
-                    self._say(f"the stored runs are keyed {how} (an older fmicpem): reused; a change to the study's "
-                              "input files or to the file's [reliability] or [analysis] table will run them again")
+                if note:
+                    self._say(f"the stored runs are {note}")
                 return identity
         raise StudyFolderError(f"{store.folder} holds {len(stored)} runs of another study, or of this one before "
                                "its settings, system file, parameter files or excitation data changed: choose another "
