@@ -315,6 +315,38 @@ def test_the_trend_is_reselected_only_when_the_evaluations_grew_by_trend_growth(
         AKMCS(DIST, LimitState(0.0), trend_growth=-0.1)
 
 
+def test_steps_that_keep_the_trend_refit_from_fewer_starts_and_resume_bitwise(tmp_path, monkeypatch):
+    """With 3 BOBYQA starts per fit and refit_starts = 2, the steps that keep the trend (N = 48, 64; the trend is
+    selected at 16, 24, 32, 40, 56) fit from 2 fresh starts plus the previous length scales, the others from 3.
+    A run killed in its 4th batch and resumed from its journal fits steps 4-6 with the same starts (2, 3, 2)
+    and gives bitwise the uninterrupted result."""
+    starts = []
+    original = PCK.fit
+
+    def counting(self, *args, **kwargs):
+        starts.append(self.n_starts)
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(PCK, "fit", counting)
+    options = dict(budget=48, n_mc_initial=50_000, chunk_size=50_000, pck=replace(FITTER, n_starts=3))
+    reference = run(four_branch, [], **options)
+    assert starts == [3, 3, 3, 3, 2, 3, 2], starts
+
+    def killed_at_4th(x):
+        if len(calls) == 4:
+            raise Killed
+        return four_branch(x)
+
+    calls, path = [], tmp_path / "journal.jsonl"
+    with pytest.raises(Killed):
+        run(killed_at_4th, calls, journal=AKMCSJournal(path, fresh=True), **options)
+    del starts[:]
+    resumed = run(four_branch, [], journal=AKMCSJournal(path), **options)
+    assert same(resumed, reference) and starts == [2, 3, 2], starts
+    with pytest.raises(ValueError, match="refit_starts must be >= 0"):
+        AKMCS(DIST, LimitState(0.0), refit_starts=-1)
+
+
 def test_journal_mismatch_recomputes_from_that_step_with_a_warning(tmp_path, fits):
     """A journal step whose basis differs is never reused: other settings (tolerance) or another seed
     invalidate it from step 0, other values of phi from the step that first sees them; one warning line

@@ -314,6 +314,10 @@ class AKMCS:
     between, the steps keep its basis and each Gaussian-process fit re-estimates the trend's coefficients on
     all evaluations (0: select at every step). The selection is the costly part of a step at a few hundred
     evaluations in 12 dimensions (about a minute at 600), and what it picks changes little from step to step.
+    ``refit_starts``: fresh BOBYQA starts of the PC-Kriging fit (at most the fitter's ``n_starts``) at a step
+    that keeps the trend, besides the previous step's length scales; the first step and every step that
+    selects the trend again use all ``n_starts``. At 976 evaluations of the alpha = 0.8 active-truncation
+    study, 2 + 1 starts reached the optimum of 10 + 1 in a quarter of the time (24 s against 98 s).
     """
 
     distribution: ot.Distribution
@@ -333,10 +337,13 @@ class AKMCS:
     stop_steps: int = 2
     censor: float | None = None
     trend_growth: float = 0.25
+    refit_starts: int = 2
 
     def __post_init__(self) -> None:
         if not self.trend_growth >= 0:
             raise ValueError(f"AKMCS: trend_growth must be >= 0, got {self.trend_growth}")
+        if self.refit_starts < 0:
+            raise ValueError(f"AKMCS: refit_starts must be >= 0, got {self.refit_starts}")
         if self.censor is not None and not self.limit_state.margin(self.censor) < 0:
             raise ValueError(f"AKMCS: censor must lie in the failure domain of {self.limit_state}, got {self.censor}")
         if self.stop_steps < 1:
@@ -470,13 +477,15 @@ class AKMCS:
             k = min(self.batch_size, self.budget - added)
             basis = self._basis(X, Y, k)
             done = journal.replay(step, basis) if journal is not None and k > 0 else None
-            if len(Y) >= (1 + self.trend_growth) * trend_n:
+            new_trend = step == 0 or len(Y) >= (1 + self.trend_growth) * trend_n
+            if new_trend:
                 trend_n = len(Y)
             if done is None:
                 if trend is None or trend.n != trend_n:  # (re)selected on the first trend_n evaluations
                     selector = fitter.pce or SparsePCE(self.distribution)
                     trend = selector.fit(X[:trend_n], self._censored(Y[:trend_n]))
-                model = replace(fitter, seed=child_seed(self.seed, 3, step)).fit(
+                starts = fitter.n_starts if new_trend or scale is None else min(fitter.n_starts, self.refit_starts)
+                model = replace(fitter, seed=child_seed(self.seed, 3, step), n_starts=starts).fit(
                     X, self._censored(Y), pce_result=trend, start_scale=scale, executor=executor)
                 entry, scan = self._assess(model, step, len(Y), chunks, streak, executor)
                 if entry.streak >= self.stop_steps or k <= 0:
