@@ -4,6 +4,7 @@ journal."""
 
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, replace
+from pathlib import Path
 
 import numpy as np
 import openturns as ot
@@ -261,6 +262,19 @@ class Killed(Exception):
     pass
 
 
+def run_killed_in_4th_batch(journal: Path, **options) -> None:
+    """The four-branch AK-MCS with a fresh journal at ``journal``, killed when it evaluates its 4th batch."""
+    calls = []
+
+    def killed(x):
+        if len(calls) == 4:
+            raise Killed
+        return four_branch(x)
+
+    with pytest.raises(Killed):
+        run(killed, calls, journal=AKMCSJournal(journal, fresh=True), **options)
+
+
 def test_resume_from_the_journal_replays_steps_without_fitting(tmp_path, fits):
     """A run killed in its 4th batch, resumed with its journal, fits only from the killed step on (that step's
     points were recorded before the kill: it is replayed too) and gives bitwise the uninterrupted run's
@@ -271,16 +285,10 @@ def test_resume_from_the_journal_replays_steps_without_fitting(tmp_path, fits):
     steps = len(reference.history)
     assert steps == 7 and len(fits) == steps
 
-    def killed_at_4th(x):
-        if len(calls) == 4:
-            raise Killed
-        return four_branch(x)
-
-    calls, path = [], tmp_path / "journal.jsonl"
-    with pytest.raises(Killed):
-        run(killed_at_4th, calls, journal=AKMCSJournal(path, fresh=True), **options)
+    path, calls = tmp_path / "journal.jsonl", []
+    run_killed_in_4th_batch(path, **options)
     assert len(path.read_text().splitlines()) == 4
-    del fits[:], calls[:]
+    del fits[:]
     resumed = run(four_branch, calls, journal=AKMCSJournal(path), **options)
     assert same(resumed, reference) and len(fits) == steps - 4 and len(calls) == steps - 1
     del fits[:], calls[:]
@@ -332,14 +340,8 @@ def test_steps_that_keep_the_trend_refit_from_fewer_starts_and_resume_bitwise(tm
     reference = run(four_branch, [], **options)
     assert starts == [3, 3, 3, 3, 2, 3, 2], starts
 
-    def killed_at_4th(x):
-        if len(calls) == 4:
-            raise Killed
-        return four_branch(x)
-
-    calls, path = [], tmp_path / "journal.jsonl"
-    with pytest.raises(Killed):
-        run(killed_at_4th, calls, journal=AKMCSJournal(path, fresh=True), **options)
+    path = tmp_path / "journal.jsonl"
+    run_killed_in_4th_batch(path, **options)
     del starts[:]
     resumed = run(four_branch, [], journal=AKMCSJournal(path), **options)
     assert same(resumed, reference) and starts == [2, 3, 2], starts
