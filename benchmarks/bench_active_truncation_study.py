@@ -74,18 +74,20 @@ def table(summaries: dict[float, dict]) -> list[str]:
             tm, ts = THESIS_MEAN[name][alpha], THESIS_STD[name][alpha]
             lines.append(f"| {alpha} | {name} | {m:.3f} ({tm}) | {100 * (m / tm - 1):+.0f} % | {sd:.3f} ({ts}) | "
                          f"{100 * (sd / ts - 1):+.0f} % | {ind['loo_error']:.3f} | {', '.join(leading(ind['total_order']))} |")
-    lines += ["", "| alpha | P_f = P[phi_1 < 0.8] | 95 % interval | thesis | ratio | co-simulations (design + enrichment) |",
-              "|---|---|---|---|---|---|"]
+    lines += ["", "| alpha | P_f = P[phi_1 < 0.8] | 95 % interval | design fraction (95 %) | thesis | ratio | "
+              "co-simulations (design + enrichment) |", "|---|---|---|---|---|---|---|"]
     for alpha, s in summaries.items():
         ev = s["evaluations"]
         rel = s.get("reliability")
         if rel:
             pf, ci = rel["pf"], rel["ci"]
+            own = rel.get("design_fraction")  # summaries of fmicpem since session 12
+            fraction = f"{own['fraction']:.3g} ({own['ci'][0]:.3g}-{own['ci'][1]:.3g})" if own else "-"
             lines.append(f"| {alpha} | {pf:.3g} ({'converged' if rel['converged'] else rel['reason']}) | "
-                         f"[{ci[0]:.3g}, {ci[1]:.3g}] | {THESIS_PF[alpha]:.2g} | {pf / THESIS_PF[alpha]:.3g} | "
-                         f"{ev['design']} + {ev['enrichment']} |")
+                         f"[{ci[0]:.3g}, {ci[1]:.3g}] | {fraction} | {THESIS_PF[alpha]:.2g} | "
+                         f"{pf / THESIS_PF[alpha]:.3g} | {ev['design']} + {ev['enrichment']} |")
         else:
-            lines.append(f"| {alpha} | - (no AK-MCS) | - | {THESIS_PF[alpha]:.2g} | - | {ev['design']} + 0 |")
+            lines.append(f"| {alpha} | - (no AK-MCS) | - | - | {THESIS_PF[alpha]:.2g} | - | {ev['design']} + 0 |")
     return lines
 
 

@@ -74,6 +74,7 @@ def test_fidelity_writes_summary_figures_and_report(analysis):
     rel = summary["reliability"]
     assert rel["ci"][0] <= rel["pf"] <= rel["ci"][1]
     assert rel["stop_steps"] == 2 and "streak" in rel["history"][0]  # the default of [analysis] stop_steps
+    assert rel["design_fraction"]["of"] == 24 and rel["design_fraction"]["ci"][0] <= rel["design_fraction"]["fraction"]
     assert {b["theta"] for b in summary["bounds"]} == {"alpha_s", "tau_s", "alpha_a", "tau_a"}
     for name in ("scatter_phi.png", "sobol_phi.png", "distribution_phi.png", "pf_history.png", "enrichment.png",
                  "series.png", "design.png", "report.html", "surrogates.pkl", "emulated.csv"):
@@ -209,8 +210,10 @@ def test_a_folder_of_the_study_before_its_system_file_changed_is_refused_and_kep
 def test_unstable_runs_are_left_out_of_the_pce_and_counted_as_failures_by_the_reliability_step():
     """An unstable run carries the capped indicator PHI_MIN: the reliability step sees it (a failure), the PCE
     step does not (stable_only gives NaN, as for a failed run); the design's unstable fraction comes with a
-    Clopper-Pearson interval (2 of 8: 0.032-0.651)."""
-    from fmicpem.analysis.summary import _unstable
+    Clopper-Pearson interval (2 of 8: 0.032-0.651). The design's own failure fraction (summary.json
+    reliability.design_fraction) counts unstable runs and runs below phi_adm, and leaves failed runs out."""
+    from fmicpem.analysis.summary import _design_failures, _unstable
+    from fmicpem.uq.limit_state import LimitState
     from fmicpem.fidelity.indicators import PHI_MIN
 
     rows = [{"status": s, "indicators": {"phi": {"value": v}}}
@@ -221,6 +224,9 @@ def test_unstable_runs_are_left_out_of_the_pce_and_counted_as_failures_by_the_re
     counted = _unstable(["ok"] * 6 + ["unstable"] * 2)
     assert counted["count"] == 2 and counted["of"] == 8 and counted["fraction"] == 0.25
     assert counted["ci"][0] == pytest.approx(0.0319, abs=1e-4) and counted["ci"][1] == pytest.approx(0.6509, abs=1e-4)
+    failures = _design_failures(rows + rows, "phi", LimitState(1.0))  # 0.9 and the unstable run, twice
+    assert failures == {"count": 4, "of": 6, "fraction": pytest.approx(2 / 3, abs=1e-6), "ci": failures["ci"]}
+    assert failures["ci"][0] < 2 / 3 < failures["ci"][1]
 
 
 def test_bounds_check_and_assess_use_the_surrogates(study, analysis, tmp_path):

@@ -6,9 +6,11 @@ from collections import Counter
 
 import numpy as np
 
+from fmicpem.analysis.values import indicator_values
 from fmicpem.execution.store import UNRECORDED
 from fmicpem.study import Study
 from fmicpem.uq.akmcs import clopper_pearson
+from fmicpem.uq.limit_state import LimitState
 
 
 def _round(x: float, digits: int = 6) -> float | None:
@@ -36,13 +38,24 @@ def _code_versions(rows: list[dict]) -> dict[str, int]:
     return dict(sorted(counts.items()))
 
 
+def _fraction(k: int, n: int) -> dict:
+    """``k`` of ``n``: count, fraction and Clopper-Pearson 95 % interval of the fraction."""
+    low, high = clopper_pearson(k, n)
+    return {"count": k, "of": n, "fraction": _round(k / max(n, 1)), "ci": [_round(low), _round(high)]}
+
+
 def _unstable(statuses: list[str]) -> dict:
-    """Unstable runs of the design (the PCE moments leave them out): count, fraction and Clopper-Pearson 95 %
-    interval of the fraction."""
-    k = statuses.count("unstable")
-    low, high = clopper_pearson(k, len(statuses))
-    return {"count": k, "of": len(statuses), "fraction": _round(k / max(len(statuses), 1)),
-            "ci": [_round(low), _round(high)]}
+    """Unstable runs of the design (the PCE moments leave them out), as :func:`_fraction`."""
+    return _fraction(statuses.count("unstable"), len(statuses))
+
+
+def _design_failures(rows: list[dict], indicator: str, limit: LimitState) -> dict:
+    """Design runs in the failure domain of ``limit`` (unstable ones included, failed ones left out), as
+    :func:`_fraction`: an estimate of P_f without surrogate. Each run is one draw of theta and of its random
+    realisations (noise, signal loss), so it estimates P_f over both, where phi scatters at a fixed theta."""
+    y = indicator_values(rows, indicator)
+    y = y[np.isfinite(y)]
+    return _fraction(int(np.count_nonzero(limit.margin(y) <= 0)), len(y))
 
 
 def summarise(study: Study, result, sizes, series: dict, budget: int) -> dict:  # noqa: ANN001
@@ -77,6 +90,8 @@ def summarise(study: Study, result, sizes, series: dict, budget: int) -> dict:  
             "history": [{k: (_round(v) if isinstance(v, float) else v) for k, v in row.items()}
                         for row in ak.table().to_dict("records")],
             "verdict": {"robust": verdict.robust, "message": verdict.message},
+            "design_fraction": _design_failures(result.rows[:int(sizes[-1])], study.reliability_indicator,
+                                                ak.limit_state),
         }
         out["bounds"] = [{"theta": names[iv.index], "nominal": _round(float(study.nominal[iv.index])),
                           "admissible": [[_round(a), _round(b)] for a, b in iv.intervals]}
