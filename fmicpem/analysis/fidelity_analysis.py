@@ -107,7 +107,7 @@ class FidelityAnalysis:
                       run_identity(self.study_path, self.stop_time): "keyed without the contents of the files the "
                       f"study reads (an older fmicpem): reused; {unnoticed}",
                       hashlib.sha256(whole).hexdigest()[:16]: "keyed by the whole study file (an older fmicpem): "
-                      f"reused; a change to any part of the study file runs them again, and {unnoticed}"}
+                      f"reused; after a change to any part of the study file they are refused, and {unnoticed}"}
         for identity, note in candidates.items():
             if task_key(identity, study.settings.seed, row["index"], row["theta"]) == row["key"]:
                 if note:
