@@ -223,7 +223,8 @@ def run_identity(study_path: str | os.PathLike, stop_time: float | None = None, 
     analysis or the diagnosis read ([reliability], [diagnosis], and [analysis] but its ``timeout``), as
     canonical JSON, ``stop_time`` and the study's :func:`input_fingerprint` (``inputs``; empty for the keys of
     fmicpem before it). Run keys are made from it, so that changing phi_adm, the AK-MCS budget or a censor does
-    not run the design again, and changing the system or excitation files does."""
+    not run the design again, and the runs of a study whose system or excitation files changed since are not
+    taken for its runs (a resume into their folder is refused, :meth:`FidelityAnalysis._identity`)."""
     raw = read_toml(Path(study_path), "study file")
     raw.pop("reliability", None), raw.pop("diagnosis", None)
     analysis = raw.pop("analysis", {})
