@@ -2,6 +2,7 @@
 
 import dataclasses
 import hashlib
+import html
 import json
 import os
 import pickle
@@ -79,6 +80,11 @@ def test_fidelity_writes_summary_figures_and_report(analysis):
     for name in ("scatter_phi.png", "sobol_phi.png", "distribution_phi.png", "pf_history.png", "enrichment.png",
                  "series.png", "design.png", "report.html", "surrogates.pkl", "emulated.csv"):
         assert (analysis / name).stat().st_size > 500, name
+    page = (analysis / "report.html").read_text()  # why the AK-MCS stopped and the estimate without surrogate
+    fraction = rel["design_fraction"]
+    assert f"AK-MCS: {html.escape(rel['reason'])}. Design runs below phi_adm or unstable, without surrogate: " \
+        f"{fraction['count']} of 24" in page
+    assert rel["stall_steps"] == 20
     rows = sqlite3.connect(analysis / "runs.sqlite").execute("select count(*) from runs").fetchone()[0]
     assert rows == summary["evaluations"]["total"]
     [(code, count)] = summary["code_versions"].items()  # a fresh analysis: one code version, on every run

@@ -49,7 +49,7 @@ def test_the_oscillator_study_encodes_thesis_section_3_3(study):
     np.testing.assert_array_equal(study.excitation["Sigma2.F"](np.array([0.0, 1.0, 50.0])), [1.0, 1.0, 1.0])
     assert study.indicators["phi"].qois[0].signal == "Sigma2.v"
     assert (study.phi_adm, study.reliability_indicator) == (0.70, "phi")
-    assert (study.analysis.tolerance, study.analysis.stop_steps) == (0.05, 2)  # stop_steps: the default
+    assert (study.analysis.tolerance, study.analysis.stop_steps, study.analysis.stall_steps) == (0.05, 2, 20)  # defaults
     for component in study.system.components:
         assert component.parameters == {"m": 1.0, "k": 1.0, "c": 0.02}
     assert pickle.loads(pickle.dumps(study)).theta == study.theta  # can be sent to worker processes
@@ -230,6 +230,8 @@ def write_study(tmp_path: Path, edit) -> Path:
     (lambda s: s.replace("seed = 0", "seed = 0\nblowup_factor = -1", 1), "settings.blowup_factor", ">= 0, got -1.0"),
     (lambda s: s.replace("tolerance = 0.05", "tolerance = 0.05\nstop_steps = 0", 1), "analysis.stop_steps",
      "must be >= 1, got 0"),
+    (lambda s: s.replace("tolerance = 0.05", "tolerance = 0.05\nstall_steps = -1", 1), "analysis.stall_steps",
+     "must be >= 0, got -1"),
     (lambda s: s.replace("seed = 0", "seed = 0\nextrapolate = 4", 1), "settings.extrapolate", "order 0-3, got 4"),
     (lambda s: s.replace("seed = 0", 'seed = 0\nextrapolate = "yes"', 1), "settings.extrapolate", "must be"),
 ])

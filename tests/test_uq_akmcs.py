@@ -349,6 +349,38 @@ def test_steps_that_keep_the_trend_refit_from_fewer_starts_and_resume_bitwise(tm
         AKMCS(DIST, LimitState(0.0), refit_starts=-1)
 
 
+def noisy(seed):
+    """A stochastic simulator: phi = 1 + x1 + 0.5 eps, eps ~ N(0, 1) drawn afresh at every evaluation (from
+    ``seed``), so P_f = P[phi <= 0] = Phi(-1 / sqrt(1.25)) = 0.186. A Kriging that interpolates the runs
+    cannot narrow its margin on it."""
+    gen = np.random.default_rng(seed)
+    return lambda x: 1 + x[:, 0] + 0.5 * gen.standard_normal(len(x))
+
+
+def test_bounds_that_do_not_narrow_stop_the_run_as_stalled(tmp_path, fits):
+    """On the stochastic simulator, with stall_steps = 3: the run stops at the first step whose P_f^+ - P_f^-
+    is above 0.9 times that of 3 steps before (checked on the history), long before its budget of 96, and says
+    so; without the rule (0) it spends the budget. A journal of the run without the rule, replayed with it,
+    stops at the same step with bitwise the same result, fitting once (the stall rule is no part of a step's
+    basis)."""
+    options = dict(budget=96, n_mc_initial=50_000, chunk_size=50_000)
+    stalled = run(noisy(5), [], stall_steps=3, **options)
+    widths = [h.pf_upper - h.pf_lower for h in stalled.history]
+    last = len(widths) - 1
+    assert stalled.reason.startswith("stalled: P_f^+ - P_f^- = ") and not stalled.converged
+    assert last >= 3 and widths[last] > 0.9 * widths[last - 3]
+    assert all(widths[s] <= 0.9 * widths[s - 3] for s in range(3, last))  # no earlier step stalled
+    assert len(stalled.Y) - 16 == 8 * last < 96
+    path = tmp_path / "journal.jsonl"
+    spent = run(noisy(5), [], stall_steps=0, journal=AKMCSJournal(path, fresh=True), **options)
+    assert spent.reason == "budget spent" and len(spent.Y) - 16 == 96
+    del fits[:]
+    replayed = run(noisy(5), [], stall_steps=3, journal=AKMCSJournal(path), **options)
+    assert same(replayed, stalled) and len(fits) == 1
+    with pytest.raises(ValueError, match="stall_steps must be >= 0"):
+        AKMCS(DIST, LimitState(0.0), stall_steps=-1)
+
+
 def test_journal_mismatch_recomputes_from_that_step_with_a_warning(tmp_path, fits):
     """A journal step whose basis differs is never reused: other settings (tolerance) or another seed
     invalidate it from step 0, other values of phi from the step that first sees them; one warning line

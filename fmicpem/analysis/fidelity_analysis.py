@@ -169,7 +169,7 @@ class FidelityAnalysis:
             evaluate = functools.partial(self._enrich, study, store, task_fn, result)
             ak = AKMCS(distribution, limit, batch_size=settings.batch_size or self.workers,
                        tolerance=settings.tolerance, stop_steps=settings.stop_steps, budget=budget,
-                       trend_growth=settings.trend_growth,
+                       trend_growth=settings.trend_growth, stall_steps=settings.stall_steps,
                        cov_target=settings.cov_target, n_mc_max=settings.max_population,
                        pck=PCK(distribution, pce=fitter), seed=study.settings.seed, censor=study.censor)
             y = indicator_values(rows, study.reliability_indicator)  # unstable runs: capped, failures

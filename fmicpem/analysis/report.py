@@ -222,5 +222,10 @@ def _headline(summary: dict) -> str:
     table = ("<table border=1 cellpadding=4><tr><th>indicator</th><th>E</th><th>std</th><th>LOO error</th>"
              f"<th>largest total Sobol' indices</th></tr>{''.join(rows)}</table>")
     rel = summary.get("reliability")
-    verdict = f"<p><b>RQ2:</b> {html.escape(rel['verdict']['message'])}</p>" if rel else ""
-    return table + verdict
+    if not rel:
+        return table
+    design = rel["design_fraction"]
+    return (f"{table}<p><b>RQ2:</b> {html.escape(rel['verdict']['message'])}</p>"
+            f"<p>AK-MCS: {html.escape(rel['reason'])}. Design runs below phi_adm or unstable, without surrogate: "
+            f"{design['count']} of {design['of']} ({design['fraction']:.3g}, 95 % CI {design['ci'][0]:.3g}-"
+            f"{design['ci'][1]:.3g}).</p>")

@@ -86,7 +86,7 @@ def summarise(study: Study, result, sizes, series: dict, budget: int) -> dict:  
             "pf": _round(ak.pf), "ci": [_round(c) for c in ak.ci], "pf_bounds": [_round(ak.pf_lower), _round(ak.pf_upper)],
             "converged": bool(ak.converged), "reason": ak.reason, "failure_found": ak.failure_found,
             "budget": budget,
-            "stop_steps": study.analysis.stop_steps,
+            "stop_steps": study.analysis.stop_steps, "stall_steps": study.analysis.stall_steps,
             "history": [{k: (_round(v) if isinstance(v, float) else v) for k, v in row.items()}
                         for row in ak.table().to_dict("records")],
             "verdict": {"robust": verdict.robust, "message": verdict.message},

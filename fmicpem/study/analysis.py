@@ -9,6 +9,7 @@
     budget = 320               # most AK-MCS runs beyond the design (Step 3); 0 skips Step 3
     tolerance = 0.05           # stop when the P_f bounds differ by less than this fraction of P_f ...
     stop_steps = 2             # ... on this many consecutive AK-MCS steps (1: the thesis's rule, first step)
+    stall_steps = 20           # stop when the P_f bounds narrowed by less than 10 % over this many steps (0: never)
     trend_growth = 0.25        # AK-MCS reselects its PC-Kriging trend (sparse PCE) when the runs grew by this
                                #   fraction since its last selection (0: at every step)
     cov_target = 0.05          # coefficient of variation wanted for P_f on the surrogate's population
@@ -72,6 +73,7 @@ class AnalysisSettings:
     budget: int = 320
     tolerance: float = 0.05
     stop_steps: int = 2
+    stall_steps: int = 20
     trend_growth: float = 0.25
     cov_target: float = 0.05
     max_population: int = 10_000_000
@@ -97,6 +99,7 @@ def read_analysis(table: Table, names: list[str]) -> AnalysisSettings:
         q=table.get("q", float, d.q), max_degree=table.get("max_degree", int, d.max_degree),
         batch_size=table.get("batch_size", int, d.batch_size), budget=table.get("budget", int, d.budget),
         tolerance=table.get("tolerance", float, d.tolerance), stop_steps=table.get("stop_steps", int, d.stop_steps),
+        stall_steps=table.get("stall_steps", int, d.stall_steps),
         trend_growth=table.get("trend_growth", float, d.trend_growth),
         cov_target=table.get("cov_target", float, d.cov_target),
         max_population=table.get("max_population", int, d.max_population),
@@ -106,7 +109,8 @@ def read_analysis(table: Table, names: list[str]) -> AnalysisSettings:
               ("q", 0 < settings.q <= 1, "in (0, 1]"), ("max_degree", settings.max_degree >= 1, ">= 1"),
               ("batch_size", settings.batch_size is None or settings.batch_size >= 1, ">= 1"),
               ("budget", settings.budget >= 0, ">= 0"), ("tolerance", 0 < settings.tolerance < 1, "in (0, 1)"),
-              ("stop_steps", settings.stop_steps >= 1, ">= 1"), ("trend_growth", settings.trend_growth >= 0, ">= 0"),
+              ("stop_steps", settings.stop_steps >= 1, ">= 1"), ("stall_steps", settings.stall_steps >= 0, ">= 0"),
+              ("trend_growth", settings.trend_growth >= 0, ">= 0"),
               ("cov_target", 0 < settings.cov_target < 1, "in (0, 1)"),
               ("timeout", settings.timeout is None or settings.timeout > 0, "> 0")]
     for key, ok, rule in checks:

@@ -8,7 +8,11 @@ delta / 2): P_f from mu_g <= 0 (2.49), P_f^+ from D_f^+ = {mu_g - k sigma <= 0} 
 D_f^- = {mu_g + k sigma <= 0} (2.54). It stops when P_f^+ - P_f^- <= ``tolerance`` P_f (thesis: 5 % in Sec.
 2.3.4, 1 % in Sec. 3.2.3) with the population's coefficient of variation sqrt((1 - P_f) / (n P_f)) at most
 ``cov_target`` (or the population at ``n_mc_max``) on ``stop_steps`` consecutive steps, or when ``budget`` new
-evaluations are spent. P_f^+ = 0 (no population point in D_f^+) never meets the bounds criterion: a design
+evaluations are spent, or when the bounds have stalled: P_f^+ - P_f^- narrowed by less than STALL_SHRINK
+(10 %) over the last ``stall_steps`` steps (both with P_f^+ > 0). A surrogate that cannot resolve the limit
+state with the points it is given (a 12-D failure domain holding a sizeable share of the population, phi
+scattering from run to run near it) keeps its margin however many batches it adds; the thesis's stop rule
+would then spend the whole budget for nothing. P_f^+ = 0 (no population point in D_f^+) never meets the bounds criterion: a design
 that has not seen a failure keeps enriching until the budget is spent, and then reports only an upper bound
 of P_f (the Clopper-Pearson upper end on the population, ``AKMCSResult.failure_found`` False). One step is
 the thesis's rule; it can stop confidently wrong when the initial design misses a failure branch (the
@@ -63,6 +67,8 @@ from fmicpem.uq.pck import PCK, PCKResult, joined
 Evaluate = Callable[[np.ndarray], np.ndarray]
 #: Population chunks whose prediction blocks are on an executor at once (a chunk's points wait in memory).
 SCAN_WINDOW = 4
+#: Least relative narrowing of P_f^+ - P_f^- over ``AKMCS.stall_steps`` steps that does not count as a stall.
+STALL_SHRINK = 0.1
 
 
 def clopper_pearson(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
@@ -308,7 +314,11 @@ class AKMCS:
     first); ``censor``: a value of phi in the failure domain at which the responses are clipped before each
     fit (None: not clipped). P_f depends only on the sign of the margin, which clipping inside the failure
     domain does not change; what it removes is the cliff between finite values and runs that diverged and
-    were capped far below (a Kriging cannot follow one, and its margin then never narrows). ``trend_growth``:
+    were capped far below (a Kriging cannot follow one, and its margin then never narrows). ``stall_steps``:
+    stop when P_f^+ - P_f^- has narrowed by less than STALL_SHRINK over this many steps (0: never; see the
+    module doc). At alpha = 0.8 of the active-truncation study the width stayed at 0.16-0.19 for 30 steps. The
+    default window is long so that a branch found late (the bounds widen, then narrow) is not taken for a stall.
+    ``trend_growth``:
     the trend's sparse PCE is selected (degree scan, LARS) at the first step and again at the first step with
     at least (1 + trend_growth) times the evaluations of its last selection, on the evaluations up to then;
     between, the steps keep its basis and each Gaussian-process fit re-estimates the trend's coefficients on
@@ -338,8 +348,11 @@ class AKMCS:
     censor: float | None = None
     trend_growth: float = 0.25
     refit_starts: int = 2
+    stall_steps: int = 20
 
     def __post_init__(self) -> None:
+        if self.stall_steps < 0:
+            raise ValueError(f"AKMCS: stall_steps must be >= 0, got {self.stall_steps}")
         if not self.trend_growth >= 0:
             raise ValueError(f"AKMCS: trend_growth must be >= 0, got {self.trend_growth}")
         if self.refit_starts < 0:
@@ -452,9 +465,10 @@ class AKMCS:
         return np.maximum(Y, self.censor) if self.limit_state.failure == "below" else np.minimum(Y, self.censor)
 
     def _basis(self, X: np.ndarray, Y: np.ndarray, k: int) -> dict:
-        """What a step computes from, for :class:`AKMCSJournal`: the settings but budget and seed (hashed),
-        seed, batch size ``k``, number of evaluations and hash of X and Y."""
-        settings = {key: v for key, v in describe(self).items() if key not in ("budget", "seed")}
+        """What a step computes from, for :class:`AKMCSJournal`: the settings but budget, stall_steps and
+        seed (hashed; the first two decide only when to stop), seed, batch size ``k``, number of evaluations
+        and hash of X and Y."""
+        settings = {key: v for key, v in describe(self).items() if key not in ("budget", "seed", "stall_steps")}
         return {"settings": hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:16],
                 "seed": int(self.seed), "batch": k, "n_evaluations": len(Y),
                 "X and Y": hashlib.sha256(X.tobytes() + Y.tobytes()).hexdigest()[:16]}
@@ -477,6 +491,8 @@ class AKMCS:
             k = min(self.batch_size, self.budget - added)
             basis = self._basis(X, Y, k)
             done = journal.replay(step, basis) if journal is not None and k > 0 else None
+            if done is not None and self._stalled(history, done[0]):
+                done = None  # a journal of a run without the stall rule: this step's fit is the last
             new_trend = step == 0 or len(Y) >= (1 + self.trend_growth) * trend_n
             if new_trend:
                 trend_n = len(Y)
@@ -488,7 +504,7 @@ class AKMCS:
                 model = replace(fitter, seed=child_seed(self.seed, 3, step), n_starts=starts).fit(
                     X, self._censored(Y), pce_result=trend, start_scale=scale, executor=executor)
                 entry, scan = self._assess(model, step, len(Y), chunks, streak, executor)
-                if entry.streak >= self.stop_steps or k <= 0:
+                if entry.streak >= self.stop_steps or k <= 0 or self._stalled(history, entry):
                     history.append(entry)
                     break
                 X_new, note = self._select(scan, X, step, k, spread)
@@ -506,10 +522,24 @@ class AKMCS:
             streak, chunks = entry.streak, self._start_chunks(entry)
         return self._result(entry, tuple(history), X, Y, model)
 
+    def _stalled(self, history: list[AKMCSStep], entry: AKMCSStep) -> bool:
+        """Whether ``entry``'s P_f^+ - P_f^- is above (1 - STALL_SHRINK) times that of ``stall_steps`` steps
+        before (in ``history``, the steps before ``entry``), both with P_f^+ > 0."""
+        if self.stall_steps == 0 or len(history) < self.stall_steps or entry.streak >= self.stop_steps:
+            return False
+        before = history[-self.stall_steps]
+        return (entry.pf_upper > 0 and before.pf_upper > 0
+                and entry.pf_upper - entry.pf_lower > (1 - STALL_SHRINK) * (before.pf_upper - before.pf_lower))
+
     def _result(self, last: AKMCSStep, history: tuple[AKMCSStep, ...], X: np.ndarray, Y: np.ndarray,
                 model: PCKResult) -> AKMCSResult:
         converged = last.streak >= self.stop_steps
-        reason = ("converged" if converged else "budget spent" if last.pf_upper > 0
+        stalled = not converged and self._stalled(list(history[:-1]), last)
+        before = history[-1 - self.stall_steps] if stalled else None
+        reason = ("converged" if converged
+                  else f"stalled: P_f^+ - P_f^- = {last.pf_upper - last.pf_lower:.3g}, against "
+                       f"{before.pf_upper - before.pf_lower:.3g} {self.stall_steps} steps before" if stalled
+                  else "budget spent" if last.pf_upper > 0
                   else no_failure_text(last.ci_high, last.n_mc, self.confidence))
         return AKMCSResult(last.pf, (last.ci_low, last.ci_high), last.pf_lower, last.pf_upper, converged, reason,
                            history, X, Y, model, self.limit_state, self.seed, self.confidence)
