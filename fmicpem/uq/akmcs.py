@@ -12,10 +12,10 @@ evaluations are spent, or when the bounds have stalled: P_f^+ - P_f^- narrowed b
 (10 %) over the last ``stall_steps`` steps (both with P_f^+ > 0). A surrogate that cannot resolve the limit
 state with the points it is given (a 12-D failure domain holding a sizeable share of the population, phi
 scattering from run to run near it) keeps its margin however many batches it adds; the thesis's stop rule
-would then spend the whole budget for nothing. P_f^+ = 0 (no population point in D_f^+) never meets the bounds criterion: a design
-that has not seen a failure keeps enriching until the budget is spent, and then reports only an upper bound
-of P_f (the Clopper-Pearson upper end on the population, ``AKMCSResult.failure_found`` False). One step is
-the thesis's rule; it can stop confidently wrong when the initial design misses a failure branch (the
+would then spend the whole budget for nothing. P_f^+ = 0 (no population point in D_f^+) never meets the bounds
+criterion: a design that has not seen a failure keeps enriching until the budget is spent, and then reports only
+an upper bound of P_f (the Clopper-Pearson upper end on the population, ``AKMCSResult.failure_found`` False).
+One step is the thesis's rule; it can stop confidently wrong when the initial design misses a failure branch (the
 surrogate's margin is then narrow where it has never seen the branch), so by default a second step must
 agree after one more batch. Until it stops, K = ``batch_size`` new points are picked in the limit-state
 margin L = D_f^+ minus D_f^- (2.55): k-means clustering (k-means++ start, seeded) of the margin points, in
