@@ -316,7 +316,7 @@ class AKMCS:
     domain does not change; what it removes is the cliff between finite values and runs that diverged and
     were capped far below (a Kriging cannot follow one, and its margin then never narrows). ``stall_steps``:
     stop when P_f^+ - P_f^- has narrowed by less than STALL_SHRINK over this many steps (0: never; see the
-    module doc). At alpha = 0.8 of the active-truncation study the width stayed at 0.16-0.19 for 30 steps. The
+    module doc). At alpha = 0.8 of the active-truncation study the width stayed at 0.13-0.19 for 60 steps. The
     default window is long so that a branch found late (the bounds widen, then narrow) is not taken for a stall.
     ``trend_growth``:
     the trend's sparse PCE is selected (degree scan, LARS) at the first step and again at the first step with
