@@ -142,6 +142,11 @@ class AKMCSStep:
     n_added: int = 0
     selection: str = ""
 
+    @property
+    def width(self) -> float:
+        """P_f^+ - P_f^-."""
+        return self.pf_upper - self.pf_lower
+
 
 @dataclass(frozen=True)
 class RobustnessVerdict:
@@ -504,7 +509,8 @@ class AKMCS:
                 model = replace(fitter, seed=child_seed(self.seed, 3, step), n_starts=starts).fit(
                     X, self._censored(Y), pce_result=trend, start_scale=scale, executor=executor)
                 entry, scan = self._assess(model, step, len(Y), chunks, streak, executor)
-                if entry.streak >= self.stop_steps or k <= 0 or self._stalled(history, entry):
+                stalled = self._stalled(history, entry)
+                if entry.streak >= self.stop_steps or k <= 0 or stalled:
                     history.append(entry)
                     break
                 X_new, note = self._select(scan, X, step, k, spread)
@@ -520,7 +526,7 @@ class AKMCS:
             history.append(entry)
             X, Y, added, step = np.vstack([X, X_new]), np.concatenate([Y, Y_new]), added + len(X_new), step + 1
             streak, chunks = entry.streak, self._start_chunks(entry)
-        return self._result(entry, tuple(history), X, Y, model)
+        return self._result(entry, tuple(history), X, Y, model, stalled)
 
     def _stalled(self, history: list[AKMCSStep], entry: AKMCSStep) -> bool:
         """Whether ``entry``'s P_f^+ - P_f^- is above (1 - STALL_SHRINK) times that of ``stall_steps`` steps
@@ -528,17 +534,16 @@ class AKMCS:
         if self.stall_steps == 0 or len(history) < self.stall_steps or entry.streak >= self.stop_steps:
             return False
         before = history[-self.stall_steps]
-        return (entry.pf_upper > 0 and before.pf_upper > 0
-                and entry.pf_upper - entry.pf_lower > (1 - STALL_SHRINK) * (before.pf_upper - before.pf_lower))
+        return entry.pf_upper > 0 and before.pf_upper > 0 and entry.width > (1 - STALL_SHRINK) * before.width
 
     def _result(self, last: AKMCSStep, history: tuple[AKMCSStep, ...], X: np.ndarray, Y: np.ndarray,
-                model: PCKResult) -> AKMCSResult:
+                model: PCKResult, stalled: bool) -> AKMCSResult:
+        """The result of a run whose ``last`` step (the end of ``history``) stopped it, ``stalled`` if by the
+        stall rule (:meth:`_stalled`)."""
         converged = last.streak >= self.stop_steps
-        stalled = not converged and self._stalled(list(history[:-1]), last)
-        before = history[-1 - self.stall_steps] if stalled else None
         reason = ("converged" if converged
-                  else f"stalled: P_f^+ - P_f^- = {last.pf_upper - last.pf_lower:.3g}, against "
-                       f"{before.pf_upper - before.pf_lower:.3g} {self.stall_steps} steps before" if stalled
+                  else f"stalled: P_f^+ - P_f^- = {last.width:.3g}, against "
+                       f"{history[-1 - self.stall_steps].width:.3g} {self.stall_steps} steps before" if stalled
                   else "budget spent" if last.pf_upper > 0
                   else no_failure_text(last.ci_high, last.n_mc, self.confidence))
         return AKMCSResult(last.pf, (last.ci_low, last.ci_high), last.pf_lower, last.pf_upper, converged, reason,
