@@ -8,6 +8,7 @@ import openturns as ot
 import pytest
 
 from fmicpem.uq.design import nested_lhs
+from fmicpem.uq import pce
 from fmicpem.uq.pce import SparsePCE, check_moments, hyperbolic_size, pce_convergence
 
 A, B = 7.0, 0.1
@@ -110,3 +111,38 @@ def test_hyperbolic_truncation_set_size():
     n = hyperbolic_size(3, 6, 0.5)
     qnorm = [sum(a ** 0.5 for a in enum(i)) ** 2 for i in range(n + 1)]
     assert max(qnorm[:n]) <= 6 + 1e-9 < qnorm[n]
+
+
+DECOMPOSITION_KEY = "LeastSquaresMetaModelSelection-DecompositionMethod"
+
+
+def test_cholesky_selection_equals_the_svd_one_and_leaves_the_resource_map_as_it_was(design, fitted, monkeypatch):
+    """LARS's LOO through the Cholesky factor (LARS_DECOMPOSITION) picks the same degree and basis, with the
+    same LOO error and coefficients to rounding, as through OpenTURNS' default SVD; the user's ResourceMap
+    setting is restored after the fit."""
+    assert pce.LARS_DECOMPOSITION == "Cholesky"
+    assert ot.ResourceMap.GetAsString(DECOMPOSITION_KEY) == "SVD"
+    d, y = design
+    monkeypatch.setattr(pce, "LARS_DECOMPOSITION", "SVD")
+    reference = SparsePCE(DIST, degrees=range(1, 16)).fit(d.x, y)
+    assert fitted.degree == reference.degree
+    assert np.array_equal(fitted.basis.multi_indices, reference.basis.multi_indices)
+    assert fitted.loo_error == pytest.approx(reference.loo_error, rel=1e-8)
+    assert np.allclose(fitted.coefficients, reference.coefficients, rtol=0, atol=1e-10)
+    assert ot.ResourceMap.GetAsString(DECOMPOSITION_KEY) == "SVD"
+
+
+def test_repeated_points_fall_back_to_svd(monkeypatch):
+    """Ten points repeated six times make the Gram matrix singular: Cholesky raises there, and the fit is the
+    one SVD gives."""
+    x = np.repeat(np.random.default_rng(1).uniform(-np.pi, np.pi, (10, 3)), 6, axis=0)
+    y = ishigami(x)
+    fitter = SparsePCE(DIST, degrees=range(1, 6))
+    with pytest.raises(RuntimeError, match="NotSymmetricDefinitePositive"):
+        fitter._lars(x, y, 5, "Cholesky")
+    fitted = fitter.fit(x, y)
+    monkeypatch.setattr(pce, "LARS_DECOMPOSITION", "SVD")
+    reference = fitter.fit(x, y)
+    assert fitted.degree == reference.degree
+    assert np.array_equal(fitted.coefficients, reference.coefficients)
+    assert ot.ResourceMap.GetAsString(DECOMPOSITION_KEY) == "SVD"

@@ -6,6 +6,12 @@ LARS selects the sparse basis and the corrected leave-one-out error (2.18) ranks
 degree p is chosen as the one with the smallest corrected LOO error over a range of degrees (stopping
 after ``patience`` degrees without improvement, as UQLab's degree-adaptive LARS).
 
+The LOO errors along the LARS path are computed through a Cholesky factor of the Gram matrix instead of
+OpenTURNS' default SVD (``LARS_DECOMPOSITION``): the orthonormal bases keep the Gram matrix well conditioned,
+and on the 12-D active-truncation designs it selected the same bases with the same LOO errors and moments,
+2.5 to 4.7 times faster (docs/active_truncation_study.md, "Cost"). A design where the Gram matrix is singular
+(repeated points) is fitted by SVD.
+
 Conventions: X (n, d) in the units of theta, Y (n,) the fidelity phi (dimensionless, or any scalar output).
 ``loo_error`` is the normalised corrected LOO error E_LOO / Var[Y] (Le Gratiet et al. 2015, UQLab,
 OpenTURNS); thesis Eq. (3.19) as printed divides by sqrt(Var), which is not dimensionless. E[phi] = a_0
@@ -31,6 +37,11 @@ _FAMILY_FACTORY = (getattr(ot, "UniVariateDistributionPolynomialFactory", None)
                    or ot.StandardDistributionPolynomialFactory)
 
 CHUNK = 100_000
+#: Least-squares method of LARS's model selection (OpenTURNS ResourceMap
+#: ``LeastSquaresMetaModelSelection-DecompositionMethod``, "SVD" by default there).
+LARS_DECOMPOSITION = "Cholesky"
+_DECOMPOSITION_KEY = "LeastSquaresMetaModelSelection-DecompositionMethod"
+_NOT_POSITIVE = "NotSymmetricDefinitePositiveException"
 
 
 @lru_cache(maxsize=None)
@@ -222,12 +233,27 @@ class SparsePCE:
         return hyperbolic_size(self.distribution.getDimension(), p, self.q)
 
     def _fit_degree(self, X: np.ndarray, Y: np.ndarray, p: int) -> ot.FunctionalChaosResult:
-        selection = ot.LeastSquaresMetaModelSelectionFactory(ot.LARS(), ot.CorrectedLeaveOneOut())
-        algo = ot.FunctionalChaosAlgorithm(X, Y.reshape(-1, 1), self.distribution,
-                                           ot.FixedStrategy(self._factory, self._size(p)),
-                                           ot.LeastSquaresStrategy(selection))
-        algo.run()
-        return algo.getResult()
+        """LARS on the truncation set of total degree ``p``; by ``LARS_DECOMPOSITION``, or SVD where the
+        Gram matrix is not positive definite."""
+        try:
+            return self._lars(X, Y, p, LARS_DECOMPOSITION)
+        except RuntimeError as error:
+            if _NOT_POSITIVE not in str(error):
+                raise
+        return self._lars(X, Y, p, "SVD")
+
+    def _lars(self, X: np.ndarray, Y: np.ndarray, p: int, decomposition: str) -> ot.FunctionalChaosResult:
+        previous = ot.ResourceMap.GetAsString(_DECOMPOSITION_KEY)
+        ot.ResourceMap.SetAsString(_DECOMPOSITION_KEY, decomposition)
+        try:
+            selection = ot.LeastSquaresMetaModelSelectionFactory(ot.LARS(), ot.CorrectedLeaveOneOut())
+            algo = ot.FunctionalChaosAlgorithm(X, Y.reshape(-1, 1), self.distribution,
+                                               ot.FixedStrategy(self._factory, self._size(p)),
+                                               ot.LeastSquaresStrategy(selection))
+            algo.run()
+            return algo.getResult()
+        finally:
+            ot.ResourceMap.SetAsString(_DECOMPOSITION_KEY, previous)
 
     def fit(self, X: np.ndarray, Y: np.ndarray) -> PCEResult:
         """Fit on the design X (n, d) and outputs Y (n,)."""
