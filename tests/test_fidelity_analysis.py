@@ -19,11 +19,13 @@ import numpy as np
 import pytest
 
 from fmicpem.analysis import AnalysisResult
-from fmicpem.analysis.fingerprint import code_fingerprint
+from fmicpem.analysis.fingerprint import PACKAGE, code_fingerprint, in_runs
+from fmicpem.analysis.runs import open_study, prepare_reference, run_task
 from fmicpem.analysis.report import write_report
 from fmicpem.analysis.summary import summarise
 from fmicpem.analysis.values import indicator_values
 from fmicpem.fmu import build_all
+from fmicpem.execution import Task
 from fmicpem.study import load_study
 from fmicpem.system.model import Component, System
 from fmicpem.uq import SparsePCE, nested_lhs, pce_convergence
@@ -346,6 +348,32 @@ def test_code_fingerprint_follows_fmu_contents_not_zip_timestamps(tmp_path):
     first = fingerprint("one", b"library", (2020, 1, 1, 0, 0, 0))
     assert len(first) == 12 and first == fingerprint("two", b"library", (2024, 5, 6, 7, 8, 10))
     assert first != fingerprint("three", b"other library", (2020, 1, 1, 0, 0, 0))
+
+
+@pytest.mark.parametrize("study_file, stop_time", [("models/oscillator/study.toml", 5.0),
+                                                   ("models/active_truncation/study_alpha_0.8_force_filter.toml", 20.0)])
+def test_every_source_file_a_run_executes_enters_the_code_fingerprint(tmp_path, study_file, stop_time):
+    """The fmicpem files whose functions are called (profiled) while a run task co-simulates the emulated system
+    and one artefact run at the mean theta are all in the code fingerprint: what NOT_IN_RUNS leaves out (the
+    surrogates, diagnosis, CLI, the analysis's own bookkeeping) is code the runs do not execute."""
+    path = str(ROOT / study_file)
+    theta = tuple(open_study(path, stop_time).distribution().getMean())
+    called = set()
+
+    def profile(frame, event, arg):  # noqa: ANN001, ANN202
+        if event == "call":
+            called.add(frame.f_code.co_filename)
+
+    sys.setprofile(profile)
+    try:
+        reference = prepare_reference(open_study(path, stop_time), tmp_path, "identity")
+        row = run_task(Task("key", 0, theta, 7), path, stop_time, str(reference))
+    finally:
+        sys.setprofile(None)
+    assert row["status"] == "ok"
+    files = {Path(f).resolve() for f in called if Path(f).resolve().is_relative_to(PACKAGE)}
+    assert PACKAGE / "master" / "algorithm.py" in files  # the profiler saw the master step the FMUs
+    assert sorted(f.relative_to(PACKAGE).as_posix() for f in files if not in_runs(f)) == []
 
 
 def _synthetic_result(study, design):  # noqa: ANN001, ANN202

@@ -2,8 +2,11 @@
 
 The ``code`` fingerprint is stored with every run. A resumed analysis reuses stored runs on the assumption that
 the code is unchanged; the fingerprint lets it check. It hashes the fmicpem package's ``*.py`` files (sorted
-relative paths and contents) and every FMU the system uses (the archive members' names and contents, not the
-zip's bytes: rebuilding an FMU from the same sources changes only the members' timestamps).
+relative paths and contents) but those whose code never runs in a co-simulation (``NOT_IN_RUNS``: the
+surrogates, the diagnosis, the command line and the analysis that decides which runs to make and sums them up;
+a test profiles the runs of the oscillator and active-truncation studies to keep that list true), and every FMU
+the system uses (the archive members' names and contents, not the zip's bytes: rebuilding an FMU from the same
+sources changes only the members' timestamps). So a change to the AK-MCS does not make stored runs "other code".
 
 The ``input`` fingerprint enters the run keys: a run whose system file, parameter files or excitation data
 changed is a different run.
@@ -23,10 +26,19 @@ from fmicpem.system.model import System
 
 PACKAGE = Path(fmicpem.__file__).resolve().parent
 LENGTH = 12  # hex digits kept
+#: Parts of the package (folders or files, relative to it) whose code no co-simulation runs.
+NOT_IN_RUNS = ("cli/", "diagnosis/", "uq/", "analysis/fidelity_analysis.py", "analysis/report.py",
+               "analysis/summary.py", "analysis/values.py")
+
+
+def in_runs(path: Path) -> bool:
+    """Whether the source file ``path`` of the package enters the code fingerprint (it is not ``NOT_IN_RUNS``)."""
+    relative = path.resolve().relative_to(PACKAGE).as_posix()
+    return not relative.startswith(NOT_IN_RUNS)
 
 
 def _package() -> Iterator[bytes]:
-    for path in sorted(PACKAGE.rglob("*.py")):
+    for path in sorted(filter(in_runs, PACKAGE.rglob("*.py"))):
         yield path.relative_to(PACKAGE).as_posix().encode() + b"\0" + path.read_bytes() + b"\0"
 
 
@@ -37,7 +49,8 @@ def _fmu(path: Path) -> Iterator[bytes]:
 
 
 def code_fingerprint(system: System) -> str:
-    """First 12 hex digits of SHA-256 over the fmicpem sources and the FMU archives of ``system``."""
+    """First 12 hex digits of SHA-256 over the fmicpem sources that runs execute and the FMU archives of
+    ``system``."""
     h = hashlib.sha256()
     fmus = sorted({system.fmu_path(c.name) for c in system.components})
     for part in chain(_package(), *map(_fmu, fmus)):
