@@ -40,7 +40,7 @@ def crude_mc(f, n_chunks, seed=123, chunk=1_000_000):
     return sum(np.count_nonzero(f(gen.standard_normal((chunk, 2))) <= 0) for _ in range(n_chunks)) / (n_chunks * chunk)
 
 
-def run(f, calls, limit=LimitState(0.0), journal=None, initial=16, design_seed=0, executor=None, **kw):
+def run(f, calls, limit=LimitState(0.0), journal=None, initial=16, design_seed=0, executor=None, log=None, **kw):
     design = nested_lhs(DIST, initial, seed=design_seed)
 
     def evaluate(x):
@@ -48,7 +48,7 @@ def run(f, calls, limit=LimitState(0.0), journal=None, initial=16, design_seed=0
         return f(x)
 
     options = dict(batch_size=8, pck=FITTER, seed=1, budget=200) | kw
-    return AKMCS(DIST, limit, **options).run(design.x, f(design.x), evaluate, journal, executor)
+    return AKMCS(DIST, limit, **options).run(design.x, f(design.x), evaluate, journal, executor, log)
 
 
 def test_example_12_pf_within_its_confidence_interval():
@@ -297,6 +297,22 @@ def test_resume_from_the_journal_replays_steps_without_fitting(tmp_path, fits):
     del fits[:]
     run(four_branch, [], journal=AKMCSJournal(path, fresh=True), budget=0)
     assert path.read_text() == "" and len(fits) == 1  # a fresh journal is empty: nothing to replay
+
+
+def test_progress_is_a_line_per_step_replayed_or_fitted_and_one_for_the_stop(tmp_path):
+    """``log`` gets one line per step with the P_f and bounds of the history's step, saying "replayed from the
+    journal" for the four steps the killed run recorded and "fit and scan" for the others, then the stop reason."""
+    options = dict(budget=48, n_mc_initial=50_000, chunk_size=50_000, pck=replace(FITTER, n_starts=1))
+    path, lines = tmp_path / "journal.jsonl", []
+    run_killed_in_4th_batch(path, **options)
+    result = run(four_branch, [], journal=AKMCSJournal(path), log=lines.append, **options)
+    assert len(lines) == len(result.history) + 1
+    for line, h in zip(lines, result.history):
+        assert line.startswith(f"AK-MCS step {h.step} ({h.n_evaluations} evaluations): P_f = {h.pf:.3g}, "
+                               f"bounds [{h.pf_lower:.3g}, {h.pf_upper:.3g}] on {h.n_mc} points, {h.n_margin} in")
+    assert all(line.endswith("replayed from the journal") for line in lines[:4])
+    assert all(" fit and scan " in line for line in lines[4:-1])
+    assert lines[-1] == f"AK-MCS stopped after step {result.history[-1].step}: {result.reason}"
 
 
 def test_the_trend_is_reselected_only_when_the_evaluations_grew_by_trend_growth(monkeypatch):

@@ -175,7 +175,7 @@ class FidelityAnalysis:
             y = indicator_values(rows, study.reliability_indicator)  # unstable runs: capped, failures
             ok = np.isfinite(y)
             helpers = self._backend.executor() if self._backend.slots > 1 else None
-            result.akmcs = ak.run(design.x[ok], y[ok], evaluate, journal, executor=helpers)
+            result.akmcs = ak.run(design.x[ok], y[ok], evaluate, journal, executor=helpers, log=self._say)
             result.bounds = FidelityBounds(result.akmcs.pck, limit, study.nominal, quantile_ranges(distribution))
             if settings.design is not None:
                 self._say("optimal control-system design (Eq. 3.12)")

@@ -44,6 +44,7 @@ import hashlib
 import json
 import os
 import pickle
+import time
 import warnings
 from collections import deque
 from concurrent.futures import Executor
@@ -196,6 +197,13 @@ class AKMCSResult:
         estimate = (f"P_f = {self.pf:.3g}, {self.confidence:.0%} CI [{lo:.3g}, {hi:.3g}]" if self.failure_found
                     else no_failure_text(hi, self.history[-1].n_mc, self.confidence))
         return RobustnessVerdict(robust, self.pf, self.ci, eps_adm, f"{estimate} vs eps_adm = {eps_adm:.3g}: {text}")
+
+
+def step_line(entry: AKMCSStep, note: str) -> str:
+    """One line of progress for an AK-MCS step: evaluations, P_f with its bounds, the margin, and ``note``."""
+    return (f"AK-MCS step {entry.step} ({entry.n_evaluations} evaluations): P_f = {entry.pf:.3g}, bounds "
+            f"[{entry.pf_lower:.3g}, {entry.pf_upper:.3g}] on {entry.n_mc} points, {entry.n_margin} in the margin; "
+            f"{note}")
 
 
 def no_failure_text(upper: float, n: int, confidence: float) -> str:
@@ -479,12 +487,14 @@ class AKMCS:
                 "X and Y": hashlib.sha256(X.tobytes() + Y.tobytes()).hexdigest()[:16]}
 
     def run(self, X: np.ndarray, Y: np.ndarray, evaluate: Evaluate, journal: AKMCSJournal | None = None,
-            executor: Executor | None = None) -> AKMCSResult:
+            executor: Executor | None = None, log: Callable[[str], None] | None = None) -> AKMCSResult:
         """The AK-MCS result from the evaluated design (X (n, d), Y (n,), thesis Step 1), enriched through
         ``evaluate`` (called with (K, d) arrays, returning (K,) values of phi) until convergence or the budget.
         ``journal``: steps recorded there from the same inputs are replayed without fit or scan; new steps
         are recorded. ``executor``: where each step's PC-Kriging fit runs its starts (see :meth:`PCK.fit`) and
-        its scan its prediction blocks (the same numbers as without, so it is no part of the journal's basis)."""
+        its scan its prediction blocks (the same numbers as without, so it is no part of the journal's basis).
+        ``log``: receives a line per step (:func:`step_line`) and one when the run stops."""
+        say = log or (lambda text: None)
         check_independent(self.distribution)
         X, Y = _as_xy(X, Y)
         fitter = self.pck or PCK(self.distribution)
@@ -502,6 +512,7 @@ class AKMCS:
             if new_trend:
                 trend_n = len(Y)
             if done is None:
+                started = time.perf_counter()
                 if trend is None or trend.n != trend_n:  # (re)selected on the first trend_n evaluations
                     selector = fitter.pce or SparsePCE(self.distribution)
                     trend = selector.fit(X[:trend_n], self._censored(Y[:trend_n]))
@@ -510,6 +521,7 @@ class AKMCS:
                     X, self._censored(Y), pce_result=trend, start_scale=scale, executor=executor)
                 entry, scan = self._assess(model, step, len(Y), chunks, streak, executor)
                 stalled = self._stalled(history, entry)
+                say(step_line(entry, f"fit and scan {time.perf_counter() - started:.1f} s"))
                 if entry.streak >= self.stop_steps or k <= 0 or stalled:
                     history.append(entry)
                     break
@@ -519,6 +531,7 @@ class AKMCS:
                     journal.record(step, basis, entry, X_new, scale)
             else:
                 entry, X_new, scale = done
+                say(step_line(entry, "replayed from the journal"))
             Y_new = np.asarray(evaluate(X_new), dtype=float).ravel()
             if Y_new.shape != (len(X_new),) or not np.isfinite(Y_new).all():
                 raise ValueError(f"evaluate returned {Y_new.shape} values (finite: {np.isfinite(Y_new).all()}) "
@@ -526,7 +539,9 @@ class AKMCS:
             history.append(entry)
             X, Y, added, step = np.vstack([X, X_new]), np.concatenate([Y, Y_new]), added + len(X_new), step + 1
             streak, chunks = entry.streak, self._start_chunks(entry)
-        return self._result(entry, tuple(history), X, Y, model, stalled)
+        result = self._result(entry, tuple(history), X, Y, model, stalled)
+        say(f"AK-MCS stopped after step {entry.step}: {result.reason}")
+        return result
 
     def _stalled(self, history: list[AKMCSStep], entry: AKMCSStep) -> bool:
         """Whether ``entry``'s P_f^+ - P_f^- is above (1 - STALL_SHRINK) times that of ``stall_steps`` steps
