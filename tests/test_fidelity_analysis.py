@@ -350,8 +350,8 @@ def test_code_fingerprint_follows_fmu_contents_not_zip_timestamps(tmp_path):
     assert first != fingerprint("three", b"other library", (2020, 1, 1, 0, 0, 0))
 
 
-@pytest.mark.parametrize("study_file, stop_time", [("models/oscillator/study.toml", 5.0),
-                                                   ("models/active_truncation/study_alpha_0.8_force_filter.toml", 20.0)])
+@pytest.mark.parametrize("study_file, stop_time", [
+    ("models/oscillator/study.toml", 5.0), ("models/active_truncation/study_alpha_0.8_force_filter.toml", 20.0)])
 def test_every_source_file_a_run_executes_enters_the_code_fingerprint(tmp_path, study_file, stop_time):
     """The fmicpem files whose functions are called (profiled) while a run task co-simulates the emulated system
     and one artefact run at the mean theta are all in the code fingerprint: what NOT_IN_RUNS leaves out (the

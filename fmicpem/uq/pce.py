@@ -9,8 +9,8 @@ after ``patience`` degrees without improvement, as UQLab's degree-adaptive LARS)
 The LOO errors along the LARS path are computed through a Cholesky factor of the Gram matrix instead of
 OpenTURNS' default SVD (``LARS_DECOMPOSITION``): the orthonormal bases keep the Gram matrix well conditioned,
 and on the 12-D active-truncation designs it selected the same bases with the same LOO errors and moments,
-2.5 to 4.7 times faster (docs/active_truncation_study.md, "Cost"). A design where the Gram matrix is singular
-(repeated points) is fitted by SVD.
+2.5 to 4.7 times faster (docs/active_truncation_study.md, "Cholesky in LARS"). A design where the Gram
+matrix is singular (repeated points) is fitted by SVD.
 
 Conventions: X (n, d) in the units of theta, Y (n,) the fidelity phi (dimensionless, or any scalar output).
 ``loo_error`` is the normalised corrected LOO error E_LOO / Var[Y] (Le Gratiet et al. 2015, UQLab,
@@ -243,6 +243,7 @@ class SparsePCE:
         return self._lars(X, Y, p, "SVD")
 
     def _lars(self, X: np.ndarray, Y: np.ndarray, p: int, decomposition: str) -> ot.FunctionalChaosResult:
+        """LARS at degree ``p`` with ``decomposition`` set in OpenTURNS' ResourceMap for the fit only."""
         previous = ot.ResourceMap.GetAsString(_DECOMPOSITION_KEY)
         ot.ResourceMap.SetAsString(_DECOMPOSITION_KEY, decomposition)
         try:
