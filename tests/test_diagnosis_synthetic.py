@@ -16,8 +16,8 @@ import pandas as pd
 import pytest
 
 from fmicpem.diagnosis.effects import Effect, Effects
-from fmicpem.diagnosis.synthetic import (ACTIVE_TRUNCATION, CASES, OSCILLATOR, SyntheticError,
-                                         TARGETS, Variant, case, generate_record, score_case, suite_totals)
+from fmicpem.diagnosis.synthetic import (ACTIVE_TRUNCATION, CASES, OSCILLATOR, SyntheticError, TARGETS, Variant,
+                                         case, generate_record, realised_parameters, score_case, suite_totals)
 from fmicpem.master import CoSimulation
 from fmicpem.study import ExcitationSum, load_study, make_excitation
 
@@ -281,6 +281,39 @@ def test_score_null_case():
     assert score_case(null, _summary(), {"validation": 0.0})["null_ok"] is True
     flagged = score_case(null, _summary(_item("bias", "chain:sensor", value=0.01)), {"validation": 0.0})
     assert flagged["null_ok"] is False and flagged["effect_ok"] is None
+
+
+def test_realised_drift_is_the_one_the_record_got(study):
+    # the master's own realisation: the sensor chain (unit gain, zero delay) adds only the drift, so the logged
+    # reading minus the force it was sent is the drawn path; its lag-1 estimate must be realised_parameters'
+    drift = dataclasses.replace(case("sensor_drift"), duration=SHORT)
+    settings = dataclasses.replace(study.settings, t_end=SHORT, seed=10_000 + drift.seed)  # the record's seed
+    run = CoSimulation(drift.effects.apply(study.artefact_system(study.nominal)), settings, study.excitation).run()
+    d = run["Sigma1.F"] - run["Sigma2.f_left"]
+    rate = -math.log(np.sum(d[1:] * d[:-1]) / np.sum(d[:-1] ** 2)) / study.settings.dt
+    found = realised_parameters(drift)[("drift", "chain:sensor")]
+    assert math.isclose(found["rate"], rate, rel_tol=1e-9) and math.isclose(found["std"], np.sqrt(np.mean(d ** 2)))
+    assert abs(found["rate"] / 0.2 - 1) > 0.2  # 2 correlation times in 10 s: far from the drawing rate
+
+
+@pytest.mark.parametrize("name", ["sensor_drift", "actuator_signal_loss"])
+def test_realised_parameters_approach_the_drawing_ones_over_a_long_realisation(name):
+    # 12000 s: 2400 correlation times of the drift (standard error of the rate sqrt(2 / (rate T)) = 2.9 %), about
+    # 12000 losses; so both estimators must land within 10 % of the parameters that drew the realisation
+    long = dataclasses.replace(case(name), duration=12000.0)
+    (key, found), = realised_parameters(long).items()
+    assert key == (long.effects.items[0].kind, long.effects.items[0].location)
+    for parameter, true in long.effects.items[0].params.items():
+        assert abs(found[parameter] / true - 1) < 0.10, (parameter, found[parameter], true)
+
+
+def test_score_realised_error_is_reported_beside_the_parameter_error_which_decides():
+    drift = dataclasses.replace(case("sensor_drift"), noise=0.01)  # drawn with rate 0.2 1/s, std 0.1 N
+    fit = _summary(_item("drift", "chain:sensor", rate=0.244, std=0.095))
+    row = score_case(drift, fit, {"validation": 0.9}, {("drift", "chain:sensor"): {"rate": 0.213, "std": 0.0957}})
+    assert math.isclose(row["parameter_error"], 0.044 / 0.2) and row["parameter_ok"] is False
+    assert math.isclose(row["realised_error"], 0.031 / 0.213)
+    assert math.isclose(score_case(drift, fit, {"validation": 0.9})["realised_error"], row["parameter_error"])
 
 
 def test_suite_totals_against_the_targets():

@@ -481,7 +481,30 @@ def _reduction(values: object) -> float:
     return math.nan if values is None else float(values)
 
 
-def score_case(case: SyntheticCase, diagnosis: Mapping, true_gap: Mapping) -> dict:
+def _largest_error(case: SyntheticCase, selected: Sequence[Mapping],
+                   truth: Mapping[tuple[str, str], Mapping[str, float]]) -> float:
+    """The largest relative parameter error of the diagnosed ``selected`` effects against the true effects of
+    ``case`` (their parameters, or those in ``truth`` for the effects it names); NaN if one was not found."""
+    errors = []
+    found = _found_keys(selected)
+    for effect, key in zip(case.effects.items, _true_keys(case)):
+        match = next((item for item, k in zip(selected, found) if k == key), None)
+        if match is None:
+            errors.append(math.nan)
+            continue
+        fitted = {_parameter_name(n, effect.location): v for n, v in (match.get("parameters") or {}).items()}
+        for name, true in truth.get(key, effect.params).items():
+            value = fitted.get(name)
+            value = value.get("value") if isinstance(value, Mapping) else value
+            if value is None:
+                errors.append(math.nan)
+                continue
+            errors.append(abs(float(value) - float(true)) / _reference(case, effect, name, float(true)))
+    return math.nan if any(math.isnan(e) for e in errors) else max(errors)
+
+
+def score_case(case: SyntheticCase, diagnosis: Mapping, true_gap: Mapping,
+               realised: Mapping[tuple[str, str], Mapping[str, float]] | None = None) -> dict:
     """Score one diagnosis of ``case`` against the withheld effects.
 
     diagnosis: the summary of :func:`fmicpem.diagnosis.engine.diagnose` (uses "significant", "verdict",
@@ -495,6 +518,9 @@ def score_case(case: SyntheticCase, diagnosis: Mapping, true_gap: Mapping) -> di
     (effects right, or each true effect not found was reported as indistinguishable from one chosen instead),
     ``parameter_error`` (largest relative error of the true effects' parameters, against the deviation from
     the no-effect value, see :data:`IDENTITY`; NaN when the effect was not found), ``parameter_ok``,
+    ``realised_error`` (the same with a random effect's parameters replaced by what its realisation holds,
+    ``realised``: :func:`realised_parameters`; the diagnosis's own share of the error, reported beside
+    ``parameter_error``, which alone decides ``parameter_ok``),
     ``gap_reduction`` / ``true_gap_reduction`` (validation), ``gap_ratio`` and ``gap_ok`` (at least
     :data:`GAP_FRACTION` of the true reduction; if the true effect does not reduce the gap, no worse than
     it), ``null_ok`` (null case: not flagged). Checks that do not apply are None.
@@ -509,8 +535,8 @@ def score_case(case: SyntheticCase, diagnosis: Mapping, true_gap: Mapping) -> di
         "found": " + ".join(_label(*k) for k in found) or "-",
         "significant": significant, "verdict": str(diagnosis.get("verdict", "")),
         "effect_ok": None, "location_ok": None, "ambiguous_ok": None, "parameter_error": math.nan,
-        "parameter_ok": None, "gap_reduction": math.nan, "true_gap_reduction": math.nan, "gap_ratio": math.nan,
-        "gap_ok": None, "null_ok": None, "extra_effects": max(0, len(found) - len(true_keys)),
+        "realised_error": math.nan, "parameter_ok": None, "gap_reduction": math.nan, "true_gap_reduction": math.nan,
+        "gap_ratio": math.nan, "gap_ok": None, "null_ok": None, "extra_effects": max(0, len(found) - len(true_keys)),
     }
     if case.null:
         row["null_ok"] = not significant
@@ -528,21 +554,8 @@ def score_case(case: SyntheticCase, diagnosis: Mapping, true_gap: Mapping) -> di
     row["ambiguous_ok"] = row["effect_ok"] or (bool(missing) and len(missing) == len(extra) and all(
         any(said(t, f) for f in extra) for t in missing))
 
-    errors = []
-    for effect, key in zip(case.effects.items, true_keys):
-        match = next((item for item, k in zip(selected, found) if k == key), None)
-        if match is None:
-            errors.append(math.nan)
-            continue
-        fitted = {_parameter_name(n, effect.location): v for n, v in (match.get("parameters") or {}).items()}
-        for name, true in effect.params.items():
-            value = fitted.get(name)
-            value = value.get("value") if isinstance(value, Mapping) else value
-            if value is None:
-                errors.append(math.nan)
-                continue
-            errors.append(abs(float(value) - float(true)) / _reference(case, effect, name, float(true)))
-    row["parameter_error"] = math.nan if any(math.isnan(e) for e in errors) else max(errors)
+    row["parameter_error"] = _largest_error(case, selected, {})
+    row["realised_error"] = _largest_error(case, selected, realised or {})
     row["parameter_ok"] = (not math.isnan(row["parameter_error"])
                            and row["parameter_error"] <= parameter_tolerance(case.noise))
 
@@ -573,6 +586,62 @@ def true_gap(case: SyntheticCase, calibration: Path, validation: Path) -> dict:
         out[label] = 1 - after / before if before > 0 else 0.0
         if label == "validation":
             out["before"], out["after"] = before, after
+    return out
+
+
+RANDOM_KINDS = ("drift", "signal_loss")
+"""Artefacts whose effect on a record is one random realisation (:func:`realised_parameters`)."""
+
+
+def realised_parameters(case: SyntheticCase) -> dict[tuple[str, str], dict[str, float]]:
+    """What the realisation of each random effect of ``case`` in its calibration record holds, by effect key
+    (:func:`score_case`): the maximum-likelihood estimates from the realisation itself, as if it had been
+    logged without noise and without the model around it. They differ from the parameters that drew the
+    realisation by the realisation's own sampling error (a record holds few correlation times of a drift,
+    few events of a loss), which no estimator working on that record can remove; the diagnosis's error
+    against them is what its estimator adds.
+
+    - ``drift``: rate ``-ln(phi) / dt``, phi the least-squares lag-1 coefficient of the drawn path d (over
+      all components, as the ``drift`` artefact has one rate), std the RMS of d [signal unit];
+    - ``signal_loss``: probability = losses / steps at which one could start (those not covered by an earlier
+      loss), rate ``-ln(1 - losses / covered steps) / dt`` [1/s] (durations are counted in whole steps,
+      ``ceil(d / dt)``, a geometric law).
+
+    The draws are those of the record (:func:`generate_record`: the realisation seed of ``case.seed``, the
+    chain's name and the block's position), made here without running the model."""
+    from fmicpem.artefacts import ArtefactChain
+
+    study = _study(str(case.study))
+    dt = study.settings.dt
+    n_steps = dataclasses.replace(study.settings, t_end=float(case.duration)).n_steps() if case.duration \
+        else study.settings.n_steps()
+    system = case.effects.apply(study.artefact_system(study.nominal))
+    out = {}
+    for effect, key in zip(case.effects.items, _true_keys(case)):
+        if effect.kind not in RANDOM_KINDS:
+            continue
+        if effect.place in ("input", "output"):
+            specs, name, width = [e.spec() for e in case.effects.at(effect.place, effect.target)], effect.location, 1
+        else:
+            chain = system.chain(effect.target)
+            specs, name, width = list(chain.artefacts), chain.name, len(chain.connections)
+        i = max(j for j, spec in enumerate(specs) if spec.kind == effect.kind)
+
+        def run(blocks: list) -> ArtefactChain:
+            chain = ArtefactChain.from_specs(blocks)
+            chain.reset(dt, n_steps, _realisation(case.seed, None), name, width=width)
+            return chain
+
+        if effect.kind == "drift":  # an additive block: its path is the difference its presence makes
+            zeros = np.zeros((n_steps + 1, width))
+            d = run(specs[:i + 1]).run(zeros) - (run(specs[:i]).run(zeros) if i else 0.0)
+            phi = float(np.sum(d[1:] * d[:-1]) / np.sum(d[:-1] ** 2))
+            out[key] = {"rate": -math.log(phi) / dt, "std": float(np.sqrt(np.mean(d ** 2)))}
+        else:
+            events = run(specs[:i + 1]).blocks[i].events
+            covered = sum(m for _, m in events)
+            out[key] = {"probability": len(events) / (n_steps - covered + len(events)),
+                        "rate": -math.log(1 - len(events) / covered) / dt}
     return out
 
 
@@ -650,7 +719,7 @@ def _suite_row(c: SyntheticCase, where: Path, *, keep: bool, workers: int, say: 
         wall = time.perf_counter() - started
         if keep:
             _keep(kept_diagnosis, summary)
-    row = score_case(c, summary, true_gap(c, calibration, validation))
+    row = score_case(c, summary, true_gap(c, calibration, validation), realised_parameters(c))
     row.update(wall_time=wall, error=error)
     if keep:
         _keep(kept_score, row)
