@@ -34,6 +34,7 @@ from fmicpem.diagnosis.replay import Prediction
 MAX_HOLD = 2.0  # longest loss looked for [s]
 MAX_DRIFT_RATE_STEPS = 0.1  # the fastest drift looked for decorrelates in ten steps (rate 0.1 / dt)
 WANDER_FACTOR = 3.0  # a drift must be this many times larger than the replay's own wander
+NOISE_RANGE = (np.log(1e-4), np.log(2.0))  # ln of the drift model's white-noise std / the channel's noise level
 MAX_STEPS = 400  # ... and in steps (bounds the memory of the search: n x MAX_STEPS floats)
 
 
@@ -260,13 +261,21 @@ def drift_fits(objective: Objective, fixed: Effects, locations: list[str], margi
                start: tuple[float, float] | None = None) -> list[Fit]:
     """A :class:`~.calibrate.Fit` per replayed chain whose residual a drift (first-order Markov bias, rate
     and std, independent per component with the same std in the signal unit, as the ``drift`` artefact)
-    explains better than white noise by the BIC (likelihoods by a Kalman filter per component, the noise
-    variance fixed at each channel's noise level) and whose std exceeds ``WANDER_FACTOR`` times the RMS of
-    the replay's own wander there (:meth:`~.replay.Replayer.wander`: the slow error an open-loop replay from
-    noisy logs makes by itself, which would otherwise pass for a drift); its realisation is the smoothed
-    drift of each component, replayed as a ``profile`` artefact, and found again on validation records with
-    the fitted rate and std. ``start``: (rate [1/s], std [signal unit]) to start the fit from (default: a
-    correlation time of a fifth of the record and the residual's std)."""
+    plus white noise explains better than white noise alone by the BIC, and whose std exceeds
+    ``WANDER_FACTOR`` times the RMS of the replay's own wander there (:meth:`~.replay.Replayer.wander`: the
+    slow error an open-loop replay from noisy logs makes by itself, which would otherwise pass for a drift).
+
+    Likelihoods by a Kalman filter per component. The white noise of each component has the variance of its
+    channel's noise level (:func:`~.records.noise_level`) times a factor that both models fit (one for all
+    components; the drift model's within :data:`NOISE_RANGE`): the noise level is the PSD floor of the logged
+    signal, which overstates the noise of a record that has little. With the variance fixed at the noise
+    level, the filter took part of a noise-free drift's increments for noise, and the oscillators' rate came
+    out 30 % below the realisation's (0.149 against 0.213 1/s).
+
+    Its realisation is the smoothed drift of each component, replayed as a ``profile`` artefact, and found
+    again on validation records with the fitted rate, std and noise factor. ``start``: (rate [1/s], std
+    [signal unit]) to start the fit from (default: a correlation time of a fifth of the record and the
+    residual's std)."""
     from scipy import optimize
 
     fits = []
@@ -295,37 +304,44 @@ def drift_fits(objective: Objective, fixed: Effects, locations: list[str], margi
         components = parts(objective.record, prediction, objective.mask)
         if not all(r > 0 for _, _, r in components):
             continue
-        null = float(sum(-0.5 * np.sum(keep * (np.log(2 * np.pi * r) + e ** 2 / r)) for e, keep, r in components))
+        n = int(sum(keep.sum() for _, keep, _ in components))
+        white = sum(float(np.sum(keep * e ** 2 / r)) for e, keep, r in components) / n  # its noise factor
+        null = float(sum(-0.5 * np.sum(keep * (np.log(2 * np.pi * white * r) + e ** 2 / (white * r)))
+                         for e, keep, r in components))
         n_samples = len(components[0][0])
         slowest, fastest = np.log(0.1 / (n_samples * dt)), np.log(MAX_DRIFT_RATE_STEPS / dt)
 
         def cost(z: np.ndarray, components=components, ratio=ratio) -> float:
-            z = np.array([np.clip(z[0], slowest, fastest), z[1]])  # a drift is slow: rate <= 0.1 / dt
-            a, std2 = np.exp(-np.exp(z[0]) * dt), np.exp(2 * z[1])
-            return -sum(_kalman(e, keep, a, std2 * g * g * (1 - a * a), r)[0]
+            """z = ln(rate [1/s]), ln(std [unit]), ln(noise std / noise level)."""
+            z = np.array([np.clip(z[0], slowest, fastest), z[1], np.clip(z[2], *NOISE_RANGE)])
+            a, std2, v = np.exp(-np.exp(z[0]) * dt), np.exp(2 * z[1]), np.exp(2 * z[2])
+            return -sum(_kalman(e, keep, a, std2 * g * g * (1 - a * a), v * r)[0]
                         for (e, keep, r), g in zip(components, ratio))
 
         duration = n_samples * dt
         spread = np.concatenate([e[keep] / g for (e, keep, _), g in zip(components, ratio)])
         z0 = np.array([np.log(1 / duration * 5), np.log(max(np.std(spread), np.sqrt(components[0][2])))]
                       if start is None else [np.log(start[0]), np.log(start[1] / unit)])
-        best = optimize.minimize(cost, z0, method="Nelder-Mead", options={"xatol": 1e-3, "fatol": 1e-2})
-        n = int(sum(keep.sum() for _, keep, _ in components))
+        options = {"xatol": 1e-3, "fatol": 1e-2}
+        at_level = optimize.minimize(lambda z: cost(np.append(z, 0.0)), z0[:2], method="Nelder-Mead", options=options)
+        z1 = np.append(at_level.x, 0.0)  # then the noise factor too, from the fit at the noise level
+        simplex = z1 + np.vstack([np.zeros(3), np.diag([0.1, 0.05, -0.5])])
+        best = optimize.minimize(cost, z1, method="Nelder-Mead", options={**options, "initial_simplex": simplex})
         d_bic = float(2 * (best.fun + null) + 2 * np.log(n))
         if not d_bic < -margin:
             continue
-        best.x[0] = np.clip(best.x[0], slowest, fastest)
-        rate, std = float(np.exp(best.x[0])), float(np.exp(best.x[1]))
+        best.x[0], best.x[2] = np.clip(best.x[0], slowest, fastest), np.clip(best.x[2], *NOISE_RANGE)
+        rate, std, v = float(np.exp(best.x[0])), float(np.exp(best.x[1])), float(np.exp(2 * best.x[2]))
         floor = float(np.sqrt(np.mean(np.concatenate([(wander[s][keep] / unit) ** 2
                                                       for s, (_, keep, _) in zip(signals, components)]))))
         if not std > WANDER_FACTOR * floor:
             continue  # no larger than the replay's own wander: not evidence of a drift
 
-        def realise(record: Record, pred: dict, mask: np.ndarray | None, rate=rate, std=std, parts=parts,
+        def realise(record: Record, pred: dict, mask: np.ndarray | None, rate=rate, std=std, v=v, parts=parts,
                     location=location, scales=scales, ratio=ratio) -> Effects:
             a = np.exp(-rate * dt)
             profile = np.column_stack([
-                _kalman(e, keep, a, (std * g) ** 2 * (1 - a * a), r, smooth=True)[1] * scale
+                _kalman(e, keep, a, (std * g) ** 2 * (1 - a * a), v * r, smooth=True)[1] * scale
                 for (e, keep, r), g, scale in zip(parts(record, pred, mask), ratio, scales)])
             times = np.arange(len(profile)) * record.dt
             values = profile[:, 0] if profile.shape[1] == 1 else profile
@@ -344,7 +360,8 @@ def drift_fits(objective: Objective, fixed: Effects, locations: list[str], margi
 
 
 def _log_interval(cost, z: np.ndarray, values: np.ndarray) -> np.ndarray:  # noqa: ANN001
-    """95 % intervals of parameters fitted on a log scale, from the numerical Hessian of ``cost`` there."""
+    """95 % intervals of the parameters ``values`` fitted on a log scale as the first entries of ``z``, from the
+    numerical Hessian of ``cost`` over all of ``z`` (the others are nuisance parameters)."""
     h, k = 1e-2, len(z)
     hess = np.empty((k, k))
     f0 = cost(z)
@@ -353,7 +370,7 @@ def _log_interval(cost, z: np.ndarray, values: np.ndarray) -> np.ndarray:  # noq
             ei, ej = np.eye(k)[i] * h, np.eye(k)[j] * h
             hess[i, j] = (cost(z + ei + ej) - cost(z + ei) - cost(z + ej) + f0) / h ** 2
     try:
-        sd = np.sqrt(np.clip(np.diag(np.linalg.inv(hess)), 0, None))
+        sd = np.sqrt(np.clip(np.diag(np.linalg.inv(hess)), 0, None))[:len(values)]
     except np.linalg.LinAlgError:
-        return np.full((k, 2), np.nan)
+        return np.full((len(values), 2), np.nan)
     return np.column_stack([values * np.exp(-1.96 * sd), values * np.exp(1.96 * sd)])
