@@ -19,6 +19,7 @@ reports the parameters as found (events per step, 1 / mean found duration).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -234,27 +235,35 @@ class LossProcess:
 # ----- drift (dynamic bias) -----
 def _kalman(e: np.ndarray, keep: np.ndarray, a: float, q: float, r: float, smooth: bool = False):  # noqa: ANN202
     """Log-likelihood of ``e = d + w`` (d: AR(1) d_k+1 = a d_k + N(0, q), stationary; w: N(0, r)) over the kept
-    samples, and with ``smooth`` the RTS-smoothed mean of d."""
+    samples, and with ``smooth`` the RTS-smoothed mean of d. (In Python floats: a fit calls it hundreds of
+    times on records of 10^4 samples, and numpy's per-element calls took most of its time.)"""
     n = len(e)
+    values, kept = e.tolist(), keep.tolist()
+    a, q, r = float(a), float(q), float(r)
     m, p = 0.0, q / max(1 - a * a, 1e-12)
-    loglik = 0.0
-    means, variances = np.empty(n), np.empty(n)
+    log_det = quad = 0.0
+    count = 0
+    means, variances = [0.0] * n, [0.0] * n
+    log = math.log
     for k in range(n):
-        if keep[k]:
+        if kept[k]:
             s = p + r
-            v = e[k] - m
-            loglik -= 0.5 * (np.log(2 * np.pi * s) + v * v / s)
+            v = values[k] - m
+            log_det += log(s)
+            quad += v * v / s
+            count += 1
             g = p / s
             m, p = m + g * v, (1 - g) * p
         means[k], variances[k] = m, p
         m, p = a * m, a * a * p + q
+    loglik = -0.5 * (count * log(2 * math.pi) + log_det + quad)
     if not smooth:
         return loglik, None
-    out = means.copy()
+    out = means[:]
     for k in range(n - 2, -1, -1):
         pred = a * a * variances[k] + q
         out[k] = means[k] + variances[k] * a / pred * (out[k + 1] - a * means[k])
-    return loglik, out
+    return loglik, np.array(out)
 
 
 def drift_fits(objective: Objective, fixed: Effects, locations: list[str], margin: float = 10.0,
