@@ -601,11 +601,9 @@ def realised_parameters(case: SyntheticCase) -> dict[tuple[str, str], dict[str, 
     few events of a loss), which no estimator working on that record can remove; the diagnosis's error
     against them is what its estimator adds.
 
-    - ``drift``: rate ``-ln(phi) / dt``, phi the least-squares lag-1 coefficient of the drawn path d (over
-      all components, as the ``drift`` artefact has one rate), std the RMS of d [signal unit];
-    - ``signal_loss``: probability = losses / steps at which one could start (those not covered by an earlier
-      loss), rate ``-ln(1 - losses / covered steps) / dt`` [1/s] (durations are counted in whole steps,
-      ``ceil(d / dt)``, a geometric law).
+    - ``drift``: :func:`drift_estimate` of the drawn path (all components, as the ``drift`` artefact has
+      one rate);
+    - ``signal_loss``: :func:`loss_estimate` of the drawn events.
 
     The draws are those of the record (:func:`generate_record`: the realisation seed of ``case.seed``, the
     chain's name and the block's position), made here without running the model."""
@@ -634,15 +632,27 @@ def realised_parameters(case: SyntheticCase) -> dict[tuple[str, str], dict[str, 
 
         if effect.kind == "drift":  # an additive block: its path is the difference its presence makes
             zeros = np.zeros((n_steps + 1, width))
-            d = run(specs[:i + 1]).run(zeros) - (run(specs[:i]).run(zeros) if i else 0.0)
-            phi = float(np.sum(d[1:] * d[:-1]) / np.sum(d[:-1] ** 2))
-            out[key] = {"rate": -math.log(phi) / dt, "std": float(np.sqrt(np.mean(d ** 2)))}
+            out[key] = drift_estimate(run(specs[:i + 1]).run(zeros) - (run(specs[:i]).run(zeros) if i else 0.0), dt)
         else:
-            events = run(specs[:i + 1]).blocks[i].events
-            covered = sum(m for _, m in events)
-            out[key] = {"probability": len(events) / (n_steps - covered + len(events)),
-                        "rate": -math.log(1 - len(events) / covered) / dt}
+            out[key] = loss_estimate(run(specs[:i + 1]).blocks[i].events, n_steps, dt)
     return out
+
+
+def drift_estimate(d: np.ndarray, dt: float) -> dict[str, float]:
+    """Rate [1/s] and std of a drift path ``d`` (samples x components, one rate for all) on the grid ``dt``:
+    ``-ln(phi) / dt`` with phi the least-squares lag-1 coefficient, and the RMS of d."""
+    phi = float(np.sum(d[1:] * d[:-1]) / np.sum(d[:-1] ** 2))
+    return {"rate": -math.log(phi) / dt, "std": float(np.sqrt(np.mean(d ** 2)))}
+
+
+def loss_estimate(events: Sequence[tuple[int, int]], n_steps: int, dt: float) -> dict[str, float]:
+    """Probability per step and rate [1/s] of a signal-loss process from its ``events`` (start step, steps
+    covered; :attr:`fmicpem.artefacts.blocks.SignalLoss.events`) in a run of ``n_steps``: losses / steps at
+    which one could start, and ``-ln(1 - losses / covered steps) / dt`` (durations in whole steps,
+    ``ceil(d / dt)``, are geometric)."""
+    covered = sum(m for _, m in events)
+    return {"probability": len(events) / (n_steps - covered + len(events)),
+            "rate": -math.log(1 - len(events) / covered) / dt}
 
 
 def suite_totals(rows: pd.DataFrame) -> pd.DataFrame:
