@@ -315,6 +315,8 @@ def drift_fits(objective: Objective, fixed: Effects, locations: list[str], margi
             continue
         n = int(sum(keep.sum() for _, keep, _ in components))
         white = sum(float(np.sum(keep * e ** 2 / r)) for e, keep, r in components) / n  # its noise factor
+        if not white > 0:
+            continue  # the replay matches the log exactly: nothing to explain
         null = float(sum(-0.5 * np.sum(keep * (np.log(2 * np.pi * white * r) + e ** 2 / (white * r)))
                          for e, keep, r in components))
         n_samples = len(components[0][0])
@@ -332,7 +334,7 @@ def drift_fits(objective: Objective, fixed: Effects, locations: list[str], margi
         z0 = np.array([np.log(1 / duration * 5), np.log(max(np.std(spread), np.sqrt(components[0][2])))]
                       if start is None else [np.log(start[0]), np.log(start[1] / unit)])
         options = {"xatol": 1e-3, "fatol": 1e-2}
-        at_level = optimize.minimize(lambda z: cost(np.append(z, 0.0)), z0[:2], method="Nelder-Mead", options=options)
+        at_level = optimize.minimize(lambda z: cost(np.append(z, 0.0)), z0, method="Nelder-Mead", options=options)
         z1 = np.append(at_level.x, 0.0)  # then the noise factor too, from the fit at the noise level
         simplex = z1 + np.vstack([np.zeros(3), np.diag([0.1, 0.05, -0.5])])
         best = optimize.minimize(cost, z1, method="Nelder-Mead", options={**options, "initial_simplex": simplex})
