@@ -649,7 +649,9 @@ def loss_estimate(events: Sequence[tuple[int, int]], n_steps: int, dt: float) ->
     """Probability per step and rate [1/s] of a signal-loss process from its ``events`` (start step, steps
     covered; :attr:`fmicpem.artefacts.blocks.SignalLoss.events`) in a run of ``n_steps``: losses / steps at
     which one could start, and ``-ln(1 - losses / covered steps) / dt`` (durations in whole steps,
-    ``ceil(d / dt)``, are geometric)."""
+    ``ceil(d / dt)``, are geometric); the rate is NaN without events."""
+    if not events:
+        return {"probability": 0.0, "rate": math.nan}
     covered = sum(m for _, m in events)
     return {"probability": len(events) / (n_steps - covered + len(events)),
             "rate": -math.log(1 - len(events) / covered) / dt}
