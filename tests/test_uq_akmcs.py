@@ -91,15 +91,23 @@ def diverging(x):
 
 def test_censoring_inside_the_failure_domain_keeps_the_surrogate_from_the_cliff():
     """With two capped runs in a 64-point design and 48 more evaluations, the PC-Kriging fitted on the raw
-    values has a P_f interval of about 0.02 to 0.8 (it cannot follow the drop to -20); clipped at -1 (still a
-    failure) the fit never sees a value below -1 and the interval is less than a quarter as wide. Both contain
-    the crude-MC reference (2e6 points). A censor outside the failure domain is refused."""
+    values cannot follow the drop to -20: its trend's LOO error stays at 0.5-0.74 and its P_f interval is wide,
+    by how much depends on where its optimiser lands (width 0.05 to 0.82 over the AK-MCS seeds 1-5 here, and
+    about 0.8 at seed 1 with the libraries of 2026-12-21, 0.06 with those of 2026-12-22). Clipped at -1 (still
+    a failure) the fit never sees a value below -1. For each of the five seeds: its trend's LOO error is below
+    a quarter of the raw fit's, its interval is narrower, and both intervals contain the crude-MC reference
+    (2e6 points); over the five, the median width ratio is below a quarter. A censor outside the failure
+    domain is refused."""
     reference = crude_mc(lambda x: diverging(x), 2)
-    raw, clipped = (run(diverging, [], censor=c, budget=48, initial=64) for c in (None, -1.0))
-    assert np.sum(raw.Y[:64] < -10) >= 2 and raw.pck.Y.min() == -20.0 and clipped.pck.Y.min() == -1.0
-    assert clipped.ci[1] - clipped.ci[0] < 0.25 * (raw.ci[1] - raw.ci[0])
-    for result in (raw, clipped):
-        assert result.ci[0] <= reference <= result.ci[1], (result.ci, reference)
+    ratios = []
+    for seed in range(1, 6):
+        raw, clipped = (run(diverging, [], censor=c, budget=48, initial=64, seed=seed) for c in (None, -1.0))
+        assert np.sum(raw.Y[:64] < -10) >= 2 and raw.pck.Y.min() == -20.0 and clipped.pck.Y.min() == -1.0
+        assert clipped.history[-1].pce_loo < 0.25 * raw.history[-1].pce_loo, seed
+        for result in (raw, clipped):
+            assert result.ci[0] <= reference <= result.ci[1], (seed, result.ci, reference)
+        ratios.append((clipped.ci[1] - clipped.ci[0]) / (raw.ci[1] - raw.ci[0]))
+    assert max(ratios) < 1 and np.median(ratios) < 0.25, ratios
     with pytest.raises(ValueError, match="censor must lie in the failure domain"):
         AKMCS(DIST, LimitState(0.0), censor=0.5)
 
