@@ -36,8 +36,8 @@ from fmicpem.fmu import build_all
 
 RESULTS = Path(__file__).resolve().parent / "results" / "diagnosis_suite.csv"
 COLUMNS = ["system", "case", "noise", "injected", "found", "effect_ok", "location_ok", "ambiguous_ok",
-           "parameter_error", "realised_error", "parameter_ok", "gap_reduction", "true_gap_reduction", "gap_ratio", "gap_ok",
-           "null_ok", "extra_effects", "wall_time", "error"]
+           "parameter_error", "realised_error", "parameter_ok", "gap_reduction", "true_gap_reduction", "gap_ratio",
+           "gap_ok", "null_ok", "extra_effects", "wall_time", "error"]
 
 
 def main() -> None:

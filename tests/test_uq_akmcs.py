@@ -92,12 +92,12 @@ def diverging(x):
 def test_censoring_inside_the_failure_domain_keeps_the_surrogate_from_the_cliff():
     """With two capped runs in a 64-point design and 48 more evaluations, the PC-Kriging fitted on the raw
     values cannot follow the drop to -20: its trend's LOO error stays at 0.5-0.74 and its P_f interval is wide,
-    by how much depends on where its optimiser lands (width 0.05 to 0.82 over the AK-MCS seeds 1-5 here, and
-    about 0.8 at seed 1 with the libraries of 2026-12-21, 0.06 with those of 2026-12-22). Clipped at -1 (still
-    a failure) the fit never sees a value below -1. For each of the five seeds: its trend's LOO error is below
-    a quarter of the raw fit's, its interval is narrower, and both intervals contain the crude-MC reference
-    (2e6 points); over the five, the median width ratio is below a quarter. A censor outside the failure
-    domain is refused."""
+    by how much depends on where its optimiser lands (width 0.05 to 0.82 over the AK-MCS seeds 1-5 here; at
+    seed 1 about 0.8 when this test was written, 0.06 with the libraries installed on 2026-12-22). Clipped at
+    -1 (still a failure) the fit never sees a value below -1. For each of the five seeds: its trend's LOO
+    error is below a quarter of the raw fit's, its interval is narrower, and both intervals contain the
+    crude-MC reference (2e6 points); over the five, the median width ratio is below a quarter. A censor
+    outside the failure domain is refused."""
     reference = crude_mc(lambda x: diverging(x), 2)
     ratios = []
     for seed in range(1, 6):
