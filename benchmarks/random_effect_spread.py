@@ -19,7 +19,8 @@ import argparse
 import numpy as np
 
 from fmicpem.artefacts import ArtefactChain, ArtefactSpec
-from fmicpem.diagnosis.synthetic import CASES, RANDOM_KINDS, _study, drift_estimate, loss_estimate
+from fmicpem.diagnosis.synthetic import CASES, RANDOM_KINDS, drift_estimate, loss_estimate
+from fmicpem.study import load_study
 
 
 def estimates(spec: ArtefactSpec, n_steps: int, dt: float, components: int, realisations: int,
@@ -48,10 +49,10 @@ def main() -> None:
         for effect in c.effects.items:
             if effect.kind not in RANDOM_KINDS:
                 continue
-            study = _study(str(c.study))
-            system = c.effects.apply(study.artefact_system(study.nominal))
-            drift_components = len(system.chain(effect.target).connections) if effect.place == "chain" else 1
-            components = drift_components if effect.kind == "drift" else 1
+            study = load_study(c.study)
+            components = 1  # a loss's events are shared by all components; a drift has one path per component
+            if effect.kind == "drift" and effect.place == "chain":
+                components = len(c.effects.apply(study.artefact_system(study.nominal)).chain(effect.target).connections)
             duration = c.duration or study.settings.t_end
             dt = study.settings.dt
             found = estimates(effect.spec(), int(round(duration / dt)), dt, components, args.realisations,
