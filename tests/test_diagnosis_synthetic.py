@@ -16,8 +16,9 @@ import pandas as pd
 import pytest
 
 from fmicpem.diagnosis.effects import Effect, Effects
-from fmicpem.diagnosis.synthetic import (ACTIVE_TRUNCATION, CASES, OSCILLATOR, SyntheticError, TARGETS, Variant,
-                                         case, generate_record, realised_parameters, score_case, suite_totals)
+from fmicpem.diagnosis.synthetic import (ACTIVE_TRUNCATION, CASES, OSCILLATOR, REALISATION_SEED_OFFSET,
+                                         SyntheticError, TARGETS, Variant, case, generate_record,
+                                         realised_parameters, score_case, suite_totals)
 from fmicpem.master import CoSimulation
 from fmicpem.study import ExcitationSum, load_study, make_excitation
 
@@ -287,7 +288,7 @@ def test_realised_drift_is_the_one_the_record_got(study):
     # the master's own realisation: the sensor chain (unit gain, zero delay) adds only the drift, so the logged
     # reading minus the force it was sent is the drawn path; its lag-1 estimate must be realised_parameters'
     drift = dataclasses.replace(case("sensor_drift"), duration=SHORT)
-    settings = dataclasses.replace(study.settings, t_end=SHORT, seed=10_000 + drift.seed)  # the record's seed
+    settings = dataclasses.replace(study.settings, t_end=SHORT, seed=REALISATION_SEED_OFFSET + drift.seed)
     run = CoSimulation(drift.effects.apply(study.artefact_system(study.nominal)), settings, study.excitation).run()
     d = run["Sigma1.F"] - run["Sigma2.f_left"]
     rate = -math.log(np.sum(d[1:] * d[:-1]) / np.sum(d[:-1] ** 2)) / study.settings.dt

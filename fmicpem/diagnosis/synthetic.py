@@ -609,12 +609,13 @@ def realised_parameters(case: SyntheticCase) -> dict[tuple[str, str], dict[str, 
     chain's name and the block's position), made here without running the model."""
     from fmicpem.artefacts import ArtefactChain
 
+    out: dict[tuple[str, str], dict[str, float]] = {}
+    if not any(effect.kind in RANDOM_KINDS for effect in case.effects.items):
+        return out
     study = _study(str(case.study))
     dt = study.settings.dt
-    n_steps = dataclasses.replace(study.settings, t_end=float(case.duration)).n_steps() if case.duration \
-        else study.settings.n_steps()
+    n_steps = dataclasses.replace(study.settings, t_end=float(case.duration or study.settings.t_end)).n_steps()
     system = case.effects.apply(study.artefact_system(study.nominal))
-    out = {}
     for effect, key in zip(case.effects.items, _true_keys(case)):
         if effect.kind not in RANDOM_KINDS:
             continue
