@@ -113,6 +113,33 @@ def test_cut_replay_localises_a_withheld_actuator_delay(study, tmp_path):
     assert all(rms(fixed, s) < 1e-9 for s in rep.compared)
 
 
+
+def test_evaluations_on_top_of_fixed_effects_reuse_their_replay_and_give_the_same_numbers(study, tmp_path,
+                                                                                          monkeypatch):
+    """With the selected effects fixed (:meth:`Objective.fix`), a candidate's evaluation re-runs only what the
+    candidate touches: a sensor gain on top of a mass change of Sigma2 and a bias on a logged output does not
+    re-run Sigma2's FMU, and its prediction equals the full cut replay's exactly (the output bias is applied
+    once, not twice). A candidate on Sigma2's input still re-runs it."""
+    path = make_record(study, Effects([DELAY]), tmp_path / "cal.csv", seed=1, duration=10.0)
+    objective = _objective(study, path)
+    rep = objective.replayer
+    output = rep.compared[0]
+    fixed = Effects([Effect("parameter", "component:Sigma2", {"m": 1.1}),
+                     Effect("bias", f"output:{output}", {"value": 0.3})])
+    objective.fix(fixed)
+    runs = []
+    run_group = rep._run_group
+    monkeypatch.setattr(rep, "_run_group", lambda system, group, *a: runs.append(group) or run_group(system, group, *a))
+    for extra, reruns in ((Effect("gain", "chain:sensor", {"factor": 1.05}), []),
+                          (Effect("bias", f"output:{output}", {"value": -0.1}), []),
+                          (Effect("gain", "input:Sigma2.F", {"factor": 0.9}), [["Sigma2"]])):
+        runs.clear()
+        got = objective.prediction(fixed + [extra])
+        assert runs == reruns, extra
+        full = rep.cut(objective.record, fixed + [extra])
+        assert all(np.array_equal(got[s], full[s]) for s in rep.compared), extra
+
+
 def test_calibration_recovers_the_delay_with_an_interval(study, tmp_path):
     path = make_record(study, Effects([DELAY]), tmp_path / "cal.csv", seed=1, noise=0.01)
     setup = read_setup(study)

@@ -16,6 +16,7 @@ signal): ``BIC = n_eff ln(RSS / n) + k ln(n_eff)``; parameter intervals are the 
 
 from __future__ import annotations
 
+import pickle
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -35,10 +36,31 @@ class Objective:
         self.replayer, self.record, self.scales, self.mask = replayer, record, scales, mask
         self.base = replayer.cut(record)
         self.evaluations = 0
+        self._fixed: tuple[list, bytes, Prediction] | None = None  # see fix()
+
+    def __getstate__(self) -> dict:  # a worker computes its own replay of the fixed effects
+        return dict(self.__dict__, _fixed=None)
+
+    def fix(self, fixed: Effects) -> None:
+        """Keep the cut replay with ``fixed`` (the effects selected so far), so that evaluations of effects
+        that start with them re-run only what the others touch (the same numbers, fewer FMU runs: a
+        parameter change among ``fixed`` would otherwise re-run its FMU for every candidate)."""
+        if not fixed.items:
+            self._fixed = None
+            return
+        key = pickle.dumps(fixed.items)
+        if self._fixed is None or self._fixed[1] != key:
+            self._fixed = (fixed.items, key, self.replayer.cut_before_outputs(self.record, fixed, self.base))
+        else:
+            self._fixed = (fixed.items, key, self._fixed[2])  # the caller's objects: prediction() tests identity
 
     def prediction(self, effects: Effects) -> Prediction:
         self.evaluations += 1
-        return self.replayer.cut(self.record, effects, self.base) if effects.items else self.base
+        if not effects.items:
+            return self.base
+        if self._fixed is not None and _starts_with(effects.items, self._fixed[0]):
+            return self.replayer.cut(self.record, effects, self._fixed[2], Effects(self._fixed[0]))
+        return self.replayer.cut(self.record, effects, self.base)
 
     def residuals(self, effects: Effects, mask: np.ndarray | None | str = "default") -> np.ndarray:
         m = self.mask if isinstance(mask, str) else mask
@@ -56,6 +78,11 @@ class Objective:
             return [target]
         chain = self.replayer.chain_of(target) if place in ("chain", "connection") else None
         return list(chain.received) if chain is not None else []
+
+
+def _starts_with(items: list, head: list) -> bool:
+    """Whether ``items`` begins with the very objects of ``head``."""
+    return len(items) >= len(head) and all(a is b for a, b in zip(items, head))
 
 
 @dataclass
@@ -101,6 +128,7 @@ def screen(candidate: Candidate, objective: Objective, fixed: Effects, rss0: flo
     off by a few per cent) that coarse starts miss; the starts find effects with no useful slope at the
     identity (saturation); a quantiser acting last on logged signals is scanned exhaustively
     (:func:`_resolution_scan`)."""
+    objective.fix(fixed)
     best = min(objective.rss(fixed + [candidate.effect(start)]) for start in candidate.starts)
     signals = objective.last_stage(candidate.location) if candidate.kind == "quantisation" else None
     if signals:
@@ -129,6 +157,7 @@ def calibrate(candidate: Candidate, objective: Objective, fixed: Effects = Effec
     ``identity``), e.g. the linear stiffness and damping of a model fitted without the candidate; the
     final refinement is then joint (for a non-smooth candidate: over the nuisance parameters at the
     candidate's best value)."""
+    objective.fix(fixed)
     lower, upper = np.array(candidate.lower), np.array(candidate.upper)
     start_evals = objective.evaluations
     base = fixed + ([nuisance.effect(nuisance.identity)] if nuisance is not None else [])

@@ -111,6 +111,7 @@ def detect_holds(record: Record, predicted: dict[str, np.ndarray], signals: list
 def signal_loss_fits(objective: Objective, fixed: Effects, locations: list[str]) -> list[Fit]:
     """A :class:`~.calibrate.Fit` per location (a replayed chain or logged output, see
     :meth:`~.calibrate.Objective.last_stage`) where holds are found on top of ``fixed``."""
+    objective.fix(fixed)
     fits = []
     for location in locations:
         signals = objective.last_stage(location)

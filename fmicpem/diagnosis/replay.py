@@ -171,26 +171,35 @@ class Replayer:
         prediction = self._run(system, record, self._excitation(record, effects, names), self.compared)
         return self._outputs(record, prediction, effects)
 
-    def cut(self, record: Record, effects: Effects = Effects(), base: Prediction | None = None) -> Prediction:
-        """Every compared signal with the logged connections cut (see the module docstring). With ``base`` (the
-        cut replay without effects) only the groups and chains that ``effects`` touch are re-run."""
+    def cut(self, record: Record, effects: Effects = Effects(), base: Prediction | None = None,
+            known: Effects = Effects()) -> Prediction:
+        """Every compared signal with the logged connections cut (see the module docstring). With ``base``, the
+        cut replay with the effects ``known`` that ``effects`` starts with (before their output effects:
+        :meth:`cut_before_outputs`; by default the replay without effects), only the groups and chains that
+        the other effects touch are re-run."""
+        return self._outputs(record, self.cut_before_outputs(record, effects, base, known), effects)
+
+    def cut_before_outputs(self, record: Record, effects: Effects = Effects(), base: Prediction | None = None,
+                           known: Effects = Effects()) -> Prediction:
+        """:meth:`cut` before the effects on logged outputs."""
         system = effects.apply(self.nominal)
+        new = Effects(effects.items[len(known.items):])
         prediction: Prediction = {}
         rerun: set[str] = set()
         for group in self.groups:
-            if base is not None and not self._touches(effects, group):
+            if base is not None and not self._touches(new, group):
                 prediction.update({s: base[s] for s in self._group_signals(group)})
                 continue
             prediction.update(self._run_group(system, group, record, effects))
             rerun |= set(group)
         for chain in self.cut_chains:
-            touched = (effects.at("chain", chain.name) or effects.at("connection", chain.name)
+            touched = (new.at("chain", chain.name) or new.at("connection", chain.name)
                        or any(s.split(".")[0] in rerun for s in chain.sent))
             if base is not None and not touched:
                 prediction.update({r: base[r] for r in chain.received})
             else:
                 prediction.update(self._replay_chain(system, chain, record, prediction))
-        return self._outputs(record, prediction, effects)
+        return prediction
 
     def wander(self, record: Record, effects: Effects = Effects(), seed: int = 0) -> Prediction:
         """How much the cut replay moves when its driving logs carry another realisation of their measurement
