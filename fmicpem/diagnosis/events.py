@@ -93,16 +93,18 @@ def detect_holds(record: Record, predicted: dict[str, np.ndarray], signals: list
         step_gain = np.where(inside, base[idx] - held, -np.inf)
         gain[i:i + 512] = np.cumsum(step_gain, axis=1)
     found_s, found_l, found_g = [], [], []
+    row_best = gain.max(axis=1)  # the largest gain of each start, kept up to date below
     while True:
-        flat = int(np.argmax(gain))
-        i, l = divmod(flat, longest)
+        i = int(np.argmax(row_best))  # the first largest gain in row-major order, as np.argmax(gain)
+        l = int(np.argmax(gain[i]))
         if not gain[i, l] > threshold:
             break
         s, length = int(starts[i]), l + 1
         found_s.append(s), found_l.append(length), found_g.append(float(gain[i, l]))
-        gain[max(i - longest, 0):i + length] = np.where(  # no later event may overlap this one
-            (starts[max(i - longest, 0):i + length, None] + np.arange(longest)[None, :] >= s),
-            -np.inf, gain[max(i - longest, 0):i + length])
+        rows = slice(max(i - longest, 0), i + length)
+        gain[rows] = np.where(  # no later event may overlap this one
+            (starts[rows, None] + np.arange(longest)[None, :] >= s), -np.inf, gain[rows])
+        row_best[rows] = gain[rows].max(axis=1)
     order = np.argsort(found_s)
     return Holds(location, np.array(found_s, int)[order], np.array(found_l, int)[order], np.array(found_g)[order],
                  dt, n - 1)
