@@ -243,7 +243,7 @@ class Replayer:
 
     def _run_group(self, system: System, group: list[str], record: Record, effects: Effects) -> Prediction:
         members = set(group)
-        sub = copy.deepcopy(system)
+        sub = copy.copy(system)  # ``system`` is this replay's own copy; only its lists are replaced
         sub.components = [c for c in sub.components if c.name in members]
         sub.connections = [c for c in sub.connections if c.name not in self.cut_connections
                            and c.start[0] in members]
