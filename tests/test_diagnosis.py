@@ -113,7 +113,6 @@ def test_cut_replay_localises_a_withheld_actuator_delay(study, tmp_path):
     assert all(rms(fixed, s) < 1e-9 for s in rep.compared)
 
 
-
 def test_evaluations_on_top_of_fixed_effects_reuse_their_replay_and_give_the_same_numbers(study, tmp_path,
                                                                                           monkeypatch):
     """With the selected effects fixed (:meth:`Objective.fix`), a candidate's evaluation re-runs only what the
@@ -129,7 +128,12 @@ def test_evaluations_on_top_of_fixed_effects_reuse_their_replay_and_give_the_sam
     objective.fix(fixed)
     runs = []
     run_group = rep._run_group
-    monkeypatch.setattr(rep, "_run_group", lambda system, group, *a: runs.append(group) or run_group(system, group, *a))
+
+    def counted(system, group, *args):  # noqa: ANN001, ANN002, ANN202
+        runs.append(group)
+        return run_group(system, group, *args)
+
+    monkeypatch.setattr(rep, "_run_group", counted)
     for extra, reruns in ((Effect("gain", "chain:sensor", {"factor": 1.05}), []),
                           (Effect("bias", f"output:{output}", {"value": -0.1}), []),
                           (Effect("gain", "input:Sigma2.F", {"factor": 0.9}), [["Sigma2"]])):

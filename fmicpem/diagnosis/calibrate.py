@@ -49,10 +49,9 @@ class Objective:
             self._fixed = None
             return
         key = pickle.dumps(fixed.items)
-        if self._fixed is None or self._fixed[1] != key:
-            self._fixed = (fixed.items, key, self.replayer.cut_before_outputs(self.record, fixed, self.base))
-        else:
-            self._fixed = (fixed.items, key, self._fixed[2])  # the caller's objects: prediction() tests identity
+        same = self._fixed is not None and self._fixed[1] == key
+        replay = self._fixed[2] if same else self.replayer.cut_before_outputs(self.record, fixed, self.base)
+        self._fixed = (fixed.items, key, replay)  # the caller's objects: prediction() tests identity
 
     def prediction(self, effects: Effects) -> Prediction:
         self.evaluations += 1
