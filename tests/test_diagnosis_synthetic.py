@@ -17,8 +17,8 @@ import pytest
 
 from fmicpem.diagnosis.effects import Effect, Effects
 from fmicpem.diagnosis.synthetic import (ACTIVE_TRUNCATION, CASES, OSCILLATOR, REALISATION_SEED_OFFSET,
-                                         SyntheticError, TARGETS, Variant, case, generate_record,
-                                         realised_parameters, score_case, suite_totals)
+                                         SyntheticError, TARGETS, Variant, case, drift_estimate,
+                                         generate_record, realised_parameters, score_case, suite_totals)
 from fmicpem.master import CoSimulation
 from fmicpem.study import ExcitationSum, load_study, make_excitation
 
@@ -291,9 +291,9 @@ def test_realised_drift_is_the_one_the_record_got(study):
     settings = dataclasses.replace(study.settings, t_end=SHORT, seed=REALISATION_SEED_OFFSET + drift.seed)
     run = CoSimulation(drift.effects.apply(study.artefact_system(study.nominal)), settings, study.excitation).run()
     d = run["Sigma1.F"] - run["Sigma2.f_left"]
-    rate = -math.log(np.sum(d[1:] * d[:-1]) / np.sum(d[:-1] ** 2)) / study.settings.dt
+    expected = drift_estimate(np.asarray(d), study.settings.dt)
     found = realised_parameters(drift)[("drift", "chain:sensor")]
-    assert math.isclose(found["rate"], rate, rel_tol=1e-9) and math.isclose(found["std"], np.sqrt(np.mean(d ** 2)))
+    assert math.isclose(found["rate"], expected["rate"], rel_tol=1e-9) and math.isclose(found["std"], expected["std"])
     assert abs(found["rate"] / 0.2 - 1) > 0.2  # 2 correlation times in 10 s: far from the drawing rate
 
 
