@@ -43,8 +43,9 @@ def median_sample(study: Study) -> dict[str, float]:
     dt = study.settings.dt
     return {"gain_fx": 0.997, "gain_fz": 0.97, "bias_fx": to_full(-0.012, "force", LAMBDA),
             "bias_fz": to_full(0.28, "force", LAMBDA), "noise_fx": to_full(0.040 ** 2, "force_squared", LAMBDA),
-            "noise_fz": to_full(0.037 ** 2, "force_squared", LAMBDA), "delay_f": to_full(2.6e-3, "time", LAMBDA), "loss_probability_f": 0.075,
-            "loss_rate_f": 0.47 / dt, "delay_v": to_full(1.3e-3, "time", LAMBDA), "loss_probability_v": 0.068, "loss_rate_v": 0.17 / dt}
+            "noise_fz": to_full(0.037 ** 2, "force_squared", LAMBDA), "delay_f": to_full(2.6e-3, "time", LAMBDA),
+            "loss_probability_f": 0.075, "loss_rate_f": 0.47 / dt, "delay_v": to_full(1.3e-3, "time", LAMBDA),
+            "loss_probability_v": 0.068, "loss_rate_v": 0.17 / dt}
 
 
 def monolithic_ratios(study: Study, repeat: int) -> list[str]:
@@ -86,7 +87,8 @@ def main() -> None:
     t_end = study.settings.t_end
     print(f"# Active truncation benchmark, alpha = {args.alpha}{' ' + args.variant if args.variant else ''}, "
           f"T = {t_end:g} s "
-          f"({platform.processor() or platform.machine()}, Python {platform.python_version()}, fmpy {fmpy.__version__})\n")
+          f"({platform.processor() or platform.machine()}, Python {platform.python_version()}, "
+          f"fmpy {fmpy.__version__})\n")
     print("| run | wall time [s] | simulated s per wall s | mean passes per step | status |")
     print("|---|---|---|---|---|")
     runs = (("emulated system", study.emulated_result),

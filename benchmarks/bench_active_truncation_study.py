@@ -73,7 +73,8 @@ def table(summaries: dict[float, dict]) -> list[str]:
             m, sd = ind["mean"], ind["std"]
             tm, ts = THESIS_MEAN[name][alpha], THESIS_STD[name][alpha]
             lines.append(f"| {alpha} | {name} | {m:.3f} ({tm}) | {100 * (m / tm - 1):+.0f} % | {sd:.3f} ({ts}) | "
-                         f"{100 * (sd / ts - 1):+.0f} % | {ind['loo_error']:.3f} | {', '.join(leading(ind['total_order']))} |")
+                         f"{100 * (sd / ts - 1):+.0f} % | {ind['loo_error']:.3f} | "
+                         f"{', '.join(leading(ind['total_order']))} |")
     lines += ["", "| alpha | P_f = P[phi_1 < 0.8] | 95 % interval | design fraction (95 %) | thesis | ratio | "
               "co-simulations (design + enrichment) |", "|---|---|---|---|---|---|---|"]
     for alpha, s in summaries.items():
@@ -98,14 +99,16 @@ def checks(summaries: dict[float, dict]) -> list[tuple[str, bool]]:
         for name, ind in s["indicators"].items():
             out.append((f"alpha {alpha} {name}: E within 10 % of Table 5.2",
                         abs(ind["mean"] / THESIS_MEAN[name][alpha] - 1) <= 0.10))
-            out.append((f"alpha {alpha} {name}: std within 30 %", abs(ind["std"] / THESIS_STD[name][alpha] - 1) <= 0.30))
+            out.append((f"alpha {alpha} {name}: std within 30 %",
+                        abs(ind["std"] / THESIS_STD[name][alpha] - 1) <= 0.30))
             out.append((f"alpha {alpha} {name}: S_T of noise_fx, noise_fz < 0.02",
                         max(ind["total_order"]["noise_fx"], ind["total_order"]["noise_fz"]) < 0.02))
         ind = s["indicators"]
         if alpha == 0.8:
             out.append(("alpha 0.8 phi_1: theta_9, 1, 2 the three largest S_T",
                         set(leading(ind["phi_1"]["total_order"])) == {"9", "1", "2"}))
-        out.append((f"alpha {alpha} phi_2: theta_1 then theta_2 lead", leading(ind["phi_2"]["total_order"], 2) == ["1", "2"]))
+        out.append((f"alpha {alpha} phi_2: theta_1 then theta_2 lead",
+                    leading(ind["phi_2"]["total_order"], 2) == ["1", "2"]))
         out.append((f"alpha {alpha} phi_3: led by theta_10..12",
                     leading(ind["phi_3"]["total_order"], 1)[0] in {"10", "11", "12"}))
         rel = s.get("reliability")

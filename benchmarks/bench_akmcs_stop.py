@@ -4,10 +4,10 @@ the stop rule (stop_steps = 1) or at the second of two consecutive ones (stop_st
 Run: ``python -m benchmarks.bench_akmcs_stop [--seeds 20] [--initial 16] [--batch 8]`` from the repository
 root (prints Markdown; about 6 s per seed, longer for a run that sees no failure for a while: it scans the
 largest population, 1e7 points, at each such step). Seed s draws the initial design (16 nested-LHS points) and seeds
-the AK-MCS (K = 8, budget 200, tolerance 5 %, CoV 5 %: the set-up of tests/test_uq_akmcs.py). The reference is crude Monte Carlo with 1e7 points and
-its 95 % Clopper-Pearson interval. A run is wrong when the reference lies outside its own 95 % CI ("CI
-misses"); its P_f lying outside the reference's interval ("P_f outside ref.") mostly reflects the sampling
-error of the surrogate's own population (CoV up to 5 %, against +-0.9 % for the reference).
+the AK-MCS (K = 8, budget 200, tolerance 5 %, CoV 5 %: the set-up of tests/test_uq_akmcs.py). The reference is
+crude Monte Carlo with 1e7 points and its 95 % Clopper-Pearson interval. A run is wrong when the reference lies
+outside its own 95 % CI ("CI misses"); its P_f lying outside the reference's interval ("P_f outside ref.") mostly
+reflects the sampling error of the surrogate's own population (CoV up to 5 %, against +-0.9 % for the reference).
 """
 
 from __future__ import annotations

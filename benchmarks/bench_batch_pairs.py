@@ -48,7 +48,8 @@ def main(n: int = 16, rounds: int = 3) -> None:
                 own = sum(row["wall_time"] for row in rows)
                 indicators.add(tuple(str(row["indicators"]) for row in rows))
                 store.close()
-                print(f"round {r} workers {workers}: {n} runs in {wall[workers]:.1f} s, sum of their own times {own:.1f} s",
+                print(f"round {r} workers {workers}: {n} runs in {wall[workers]:.1f} s, "
+                      f"sum of their own times {own:.1f} s",
                       flush=True)
             results.append(wall[1] / wall[2])
     print(f"\nspeed-up per round: {', '.join(f'{s:.3f}' for s in results)}; mean {sum(results) / len(results):.3f} "

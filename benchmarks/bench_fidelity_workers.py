@@ -19,7 +19,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def _study(folder: Path, n: int) -> Path:
     text = (ROOT / "models" / "oscillator" / "study.toml").read_text()
-    text = text.replace('system = "system.ssd"', f'system = "{(ROOT / "models" / "oscillator" / "system.ssd").as_posix()}"')
+    text = text.replace('system = "system.ssd"',
+                        f'system = "{(ROOT / "models" / "oscillator" / "system.ssd").as_posix()}"')
     head, _, _ = text.partition("[analysis]")
     path = folder / "study.toml"
     path.write_text(head + f"[analysis]\ninitial_size = {n}\ndoublings = 0\nbudget = 0\n")

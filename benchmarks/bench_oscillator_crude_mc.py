@@ -193,7 +193,8 @@ def main() -> None:
     for (a, t), (p1, p2) in zip(CHECK, pairs):
         print(f"| {a} | {t * 1e3:.4f} | {p1:.10f} | {p2:.10f} | {abs(p1 - p2):.2e} |")
     print(f"\nLimit state phi = {phi_adm} (sigma_alpha = {sigma:.5f}):\n")
-    print("| tau [ms] | a_lo | a_hi | (a_lo - 1) / sigma | (a_hi - 1) / sigma | co-simulations |\n|---|---|---|---|---|---|")
+    print("| tau [ms] | a_lo | a_hi | (a_lo - 1) / sigma | (a_hi - 1) / sigma | co-simulations |\n"
+          "|---|---|---|---|---|---|")
     for line in lines:
         print(f"| {line['tau'] * 1e3:.1f} | {line['a_lo']:.6f} | {line['a_hi']:.6f} | {(line['a_lo'] - 1) / sigma:.3f} "
               f"| {(line['a_hi'] - 1) / sigma:.3f} | {len(line['runs'])} |")

@@ -6,10 +6,10 @@ docs/active_truncation_study.md; the computation is :mod:`fmicpem.examples.trunc
 For each truncation ratio, at frequencies f [Hz], the eigenvalues of G = Y_1 H Z_2 (80-element segments,
 linear, no drag). ``--force-filter TC``: H is a first-order low-pass 1 / (1 + i omega TC) on the measured
 force (the ``first_order`` artefact with time constant TC [s]; the studies' variant uses 0.016 s); without
-it H = 1. Also printed: from 5 Hz up, the largest |lambda| and where |lambda| >= 1 (200 log-spaced frequencies), where a loop
-delay can make the coupling marginal or unstable; and the delay margin (:func:`delay_margin`, 400 log-spaced
-frequencies from 0.02 to 50 Hz), the smallest total loop delay (force side plus actuation side) that makes the
-linear loop unstable, without and with the drag linearised about the static shape in the current
+it H = 1. Also printed: from 5 Hz up, the largest |lambda| and where |lambda| >= 1 (200 log-spaced frequencies),
+where a loop delay can make the coupling marginal or unstable; and the delay margin (:func:`delay_margin`, 400
+log-spaced frequencies from 0.02 to 50 Hz), the smallest total loop delay (force side plus actuation side) that
+makes the linear loop unstable, without and with the drag linearised about the static shape in the current
 (:func:`drag_damping`). ``--time-domain T`` checks the margin on the study files (the force-filter variant when
 TC is its 0.016 s, the Table 5.1 files when TC = 0): co-simulations of T seconds with pure delays of k tau* / 2 on
 each side and no other artefact, k = 0.85, 1.15, 1.5, each with its status and the time it reached.
@@ -48,11 +48,14 @@ def main() -> None:
         lam = loop_eigenvalues(alpha, FREQUENCIES, args.force_filter)
         print(f"alpha = {alpha}, force filter {args.force_filter:g} s: f [Hz], |lambda_1|, |lambda_2|, phase [deg]")
         for f, (a, b) in zip(FREQUENCIES, lam):
-            print(f"  {f:6.3f}  {abs(a):.4f} {abs(b):.4f}  {np.degrees(np.angle(a)):7.1f} {np.degrees(np.angle(b)):7.1f}")
+            print(f"  {f:6.3f}  {abs(a):.4f} {abs(b):.4f}  "
+                  f"{np.degrees(np.angle(a)):7.1f} {np.degrees(np.angle(b)):7.1f}")
         modulus = np.abs(loop_eigenvalues(alpha, high, args.force_filter)).max(axis=1)
         above = high[modulus >= 1.0]
-        where = f"{above.size} of {high.size} frequencies, {above.min():.1f}-{above.max():.1f} Hz" if above.size else "none"
-        print(f"  5-50 Hz: largest |lambda| {modulus.max():.3f} at {high[modulus.argmax()]:.1f} Hz; |lambda| >= 1: {where}")
+        where = (f"{above.size} of {high.size} frequencies, {above.min():.1f}-{above.max():.1f} Hz" if above.size
+                 else "none")
+        print(f"  5-50 Hz: largest |lambda| {modulus.max():.3f} at {high[modulus.argmax()]:.1f} Hz; "
+              f"|lambda| >= 1: {where}")
         tau, f_c = delay_margin(grid, loop_eigenvalues(alpha, grid, args.force_filter))
         dragged, f_d = delay_margin(grid, loop_eigenvalues(alpha, grid, args.force_filter, drag=True))
         print(f"  delay margin: {tau * 1e3:.1f} ms total loop delay, at {f_c:.2f} Hz; with the drag linearised in "

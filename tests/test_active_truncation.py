@@ -40,7 +40,8 @@ def test_segments_start_in_equilibrium_at_the_truncation_height(alpha):
 
 
 def _run(system, relaxation: float, aitken: bool, extrapolate: bool, t_end: float = 3.0, max_iterations: int = 40):
-    settings = MasterSettings(dt=0.01, t_end=t_end, record=RECORD, order=["Sigma2", "Sigma1"], max_iterations=max_iterations,
+    settings = MasterSettings(dt=0.01, t_end=t_end, record=RECORD, order=["Sigma2", "Sigma1"],
+                              max_iterations=max_iterations,
                               relaxation=relaxation, aitken=aitken, extrapolate=extrapolate)
     return CoSimulation(system, settings, excitation={"Sigma2.fx_top": force}).run()
 
@@ -95,7 +96,8 @@ def test_truncated_emulated_system_reproduces_the_full_line():
     the co-simulation error of the emulated system (thesis criterion 3.13 needs it well below the artefacts')."""
     fmu = str(fmu_path("CableSegment"))
     cut = _run(truncated_system(0.8, fmu), 0.5, True, True, t_end=6.0)
-    settings = MasterSettings(dt=0.01, t_end=6.0, record=["Line.vx_top", "Line.vz_top", "Line.fx_bottom", "Line.fz_bottom"])
+    settings = MasterSettings(dt=0.01, t_end=6.0,
+                              record=["Line.vx_top", "Line.vz_top", "Line.fx_bottom", "Line.fz_bottom"])
     line = CoSimulation(full_line_system(fmu, elements=160), settings, excitation={"Line.fx_top": force}).run()
     t = cut.time
     for a, b in zip(RECORD, ["Line.vx_top", "Line.vz_top", "Line.fx_bottom", "Line.fz_bottom"]):

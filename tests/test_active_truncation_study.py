@@ -166,9 +166,9 @@ def test_delay_margin_of_a_first_order_loop_is_its_closed_form():
 
 def test_linearised_drag_damps_the_transverse_loop_and_raises_the_alpha_0_8_margin():
     """drag_damping: symmetric, positive semi-definite, zero without current, within 5 % proportional to C_d
-    (the static shape in the current moves with C_d). In the loop it changes only the transverse eigenvalue branch, which raises the force-filter margin at
-    alpha = 0.8 from 83 to about 95 ms (the design's unstable runs start at 90.8 ms total delay) and leaves
-    alpha = 0.5's (the axial branch, 130 ms) as it is."""
+    (the static shape in the current moves with C_d). In the loop it changes only the transverse eigenvalue
+    branch, which raises the force-filter margin at alpha = 0.8 from 83 to about 95 ms (the design's unstable
+    runs start at 90.8 ms total delay) and leaves alpha = 0.5's (the axial branch, 130 ms) as it is."""
     lower, upper = segment_parameters(0.8)
     analysis = analyse_cable(upper, 1)
     d = drag_damping(analysis)

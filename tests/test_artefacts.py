@@ -608,7 +608,8 @@ SERIES = {"gain": {"factor": [1.03, 0.97]}, "bias": {"value": [0.2, -0.1]}, "noi
           "quantisation": {"resolution": [0.3, 0.05]}, "zoh": {"period": 0.023},
           "saturation": {"lower": -1.0, "upper": [0.8, 1.5]}, "first_order": {"time_constant": 0.03},
           "second_order": {"natural_frequency": 30.0, "damping_ratio": 0.4}, "drift": {"rate": 2.0, "std": [0.3, 1.0]},
-          "hold": {"starts": [0.05, 0.4], "durations": [0.03, 0.2]}, "profile": {"times": [0.0, 2.0], "values": [0.0, 1.0]}}
+          "hold": {"starts": [0.05, 0.4], "durations": [0.03, 0.2]},
+          "profile": {"times": [0.0, 2.0], "values": [0.0, 1.0]}}
 
 
 @pytest.mark.parametrize("specs", [[S(kind, params)] for kind, params in SERIES.items()] + [MIXED],

@@ -168,8 +168,8 @@ def _relative_error(a: np.ndarray, b: np.ndarray) -> float:
 def test_time_integration_matches_the_exact_linear_solution(rho_inf):
     """Without drag the model is linear: top velocity and support force from the FMU (top force and bottom
     velocity ramps, 10 ms steps) agree with the exact solution within 0.1 % (0.2 % with rho_inf = 0.5: a larger
-    error constant), and the error falls about fourfold when the internal step is halved: second order, for Newmark's trapezoidal rule (rho_inf = 1) and
-    for generalised-alpha with numerical damping (rho_inf = 0.5)."""
+    error constant), and the error falls about fourfold when the internal step is halved: second order, for
+    Newmark's trapezoidal rule (rho_inf = 1) and for generalised-alpha with numerical damping (rho_inf = 0.5)."""
     dt, n = 0.01, 1500
     force = lambda t: 2e5 * math.sin(2 * math.pi * t / 8.0)  # noqa: E731
     vbottom = lambda t: 0.3 * math.sin(2 * math.pi * t / 5.0)  # noqa: E731

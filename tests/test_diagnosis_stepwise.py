@@ -52,7 +52,8 @@ def test_the_ambiguity_reason_names_what_separates_two_close_calls():
     chosen = row("a", 0.5)
     reasons = [a["reason"] for a in _ambiguities(chosen, [chosen, row("b", 0.9), row("b", 0.505), row("c", 0.9)],
                                                  objective, Effects())]
-    assert reasons[0].startswith("the cut replay cannot separate them") and "held-out error does: 0.5 vs 0.9" in reasons[0]
+    assert (reasons[0].startswith("the cut replay cannot separate them")
+            and "held-out error does: 0.5 vs 0.9" in reasons[0])
     assert reasons[1].startswith("the excitation cannot separate them: their held-out errors are 0.5 vs 0.505")
     assert reasons[2].startswith("delta BIC") and "the held-out error decided" in reasons[2]
 

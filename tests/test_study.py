@@ -49,7 +49,8 @@ def test_the_oscillator_study_encodes_thesis_section_3_3(study):
     np.testing.assert_array_equal(study.excitation["Sigma2.F"](np.array([0.0, 1.0, 50.0])), [1.0, 1.0, 1.0])
     assert study.indicators["phi"].qois[0].signal == "Sigma2.v"
     assert (study.phi_adm, study.reliability_indicator) == (0.70, "phi")
-    assert (study.analysis.tolerance, study.analysis.stop_steps, study.analysis.stall_steps) == (0.05, 2, 20)  # defaults
+    assert (study.analysis.tolerance, study.analysis.stop_steps,
+            study.analysis.stall_steps) == (0.05, 2, 20)  # defaults
     for component in study.system.components:
         assert component.parameters == {"m": 1.0, "k": 1.0, "c": 0.02}
     assert pickle.loads(pickle.dumps(study)).theta == study.theta  # can be sent to worker processes

@@ -160,7 +160,8 @@ class FidelityAnalysis:
         fitter = SparsePCE(distribution, degrees=range(1, settings.max_degree + 1), q=settings.q)
         for name, y in Y.items():
             ok = np.isfinite(y)
-            result.convergence[name] = pce_convergence(fitter, design.x[ok], y[ok], valid_prefix_sizes(ok, design.sizes))
+            result.convergence[name] = pce_convergence(fitter, design.x[ok], y[ok],
+                                                       valid_prefix_sizes(ok, design.sizes))
             result.pce[name] = result.convergence[name].results[-1]
         limit = LimitState(study.phi_adm, "below")
         budget = settings.budget if self.budget is None else self.budget
@@ -211,7 +212,8 @@ class FidelityAnalysis:
                       f"code ({', '.join(other)}) than the current {store.code}: the results mix code versions "
                       "(summary.json: code_versions)")
 
-    def _enrich(self, study: Study, store: Store, task_fn, result: AnalysisResult, X_new: np.ndarray) -> np.ndarray:  # noqa: ANN001
+    def _enrich(self, study: Study, store: Store,
+                task_fn, result: AnalysisResult, X_new: np.ndarray) -> np.ndarray:  # noqa: ANN001
         rows = self._evaluate(study, store, task_fn, X_new)
         result.rows.extend(rows)
         y = indicator_values(rows, study.reliability_indicator)

@@ -218,7 +218,8 @@ def _headline(summary: dict) -> str:
     for name, entry in summary["indicators"].items():
         top = sorted(entry["total_order"].items(), key=lambda kv: -(kv[1] or 0))[:3]
         rows.append(f"<tr><td>{html.escape(name)}</td><td>{entry['mean']}</td><td>{entry['std']}</td>"
-                    f"<td>{entry['loo_error']}</td><td>{html.escape(', '.join(f'{k} {v:.3f}' for k, v in top))}</td></tr>")
+                    f"<td>{entry['loo_error']}</td>"
+                    f"<td>{html.escape(', '.join(f'{k} {v:.3f}' for k, v in top))}</td></tr>")
     table = ("<table border=1 cellpadding=4><tr><th>indicator</th><th>E</th><th>std</th><th>LOO error</th>"
              f"<th>largest total Sobol' indices</th></tr>{''.join(rows)}</table>")
     rel = summary.get("reliability")

@@ -14,7 +14,8 @@ from fmicpem.uq.limit_state import LimitState
 
 
 def _round(x: float, digits: int = 6) -> float | None:
-    return None if x is None or not np.isfinite(x) else float(np.format_float_positional(x, digits, fractional=False, trim="-"))
+    return (None if x is None or not np.isfinite(x)
+            else float(np.format_float_positional(x, digits, fractional=False, trim="-")))
 
 
 def _pce(result, names: list[str]) -> dict:  # noqa: ANN001
@@ -65,7 +66,8 @@ def summarise(study: Study, result, sizes, series: dict, budget: int) -> dict:  
     statuses = [row["status"] for row in result.rows]
     out = {
         "study": str(study.path), "theta": names, "design_sizes": list(sizes), "seed": study.settings.seed,
-        "evaluations": {"total": len(result.rows), "design": int(sizes[-1]), "enrichment": len(result.rows) - int(sizes[-1]),
+        "evaluations": {"total": len(result.rows), "design": int(sizes[-1]),
+                        "enrichment": len(result.rows) - int(sizes[-1]),
                         "ok": statuses.count("ok"), "unstable": statuses.count("unstable"),
                         "failed": statuses.count("failed"),
                         "wall_time_s": round(float(sum(row["wall_time"] or 0.0 for row in result.rows)), 2)},
@@ -83,7 +85,8 @@ def summarise(study: Study, result, sizes, series: dict, budget: int) -> dict:  
         verdict = ak.verdict(study.eps_adm)
         out["reliability"] = {
             "indicator": study.reliability_indicator, "phi_adm": study.phi_adm, "eps_adm": study.eps_adm,
-            "pf": _round(ak.pf), "ci": [_round(c) for c in ak.ci], "pf_bounds": [_round(ak.pf_lower), _round(ak.pf_upper)],
+            "pf": _round(ak.pf), "ci": [_round(c) for c in ak.ci],
+            "pf_bounds": [_round(ak.pf_lower), _round(ak.pf_upper)],
             "converged": bool(ak.converged), "reason": ak.reason, "failure_found": ak.failure_found,
             "budget": budget,
             "stop_steps": study.analysis.stop_steps, "stall_steps": study.analysis.stall_steps,
@@ -98,7 +101,8 @@ def summarise(study: Study, result, sizes, series: dict, budget: int) -> dict:  
                          for iv in result.bounds.intervals()]
     if result.design is not None:
         d = result.design
-        out["design"] = {"theta": dict(zip(names, (_round(float(v)) for v in d.theta))), "objective": _round(d.objective),
+        out["design"] = {"theta": dict(zip(names, (_round(float(v)) for v in d.theta))),
+                         "objective": _round(d.objective),
                          "cost": _round(d.cost), "phi_pce": _round(d.phi_pce), "phi_pck_mean": _round(d.phi_pck_mean),
                          "phi_pck_std": _round(d.phi_pck_std), "feasible": d.feasible, "message": d.message}
     return out

@@ -36,6 +36,7 @@ def run(args: argparse.Namespace) -> int:
     for name, pce in surrogates["pce"].items():
         a = assess(X, pce=pce, pck=surrogates["pck"] if name == next(iter(surrogates["pce"])) else None)
         out.append({"indicator": name, "pce_mean": a.pce.tolist(),
-                    **({"pck_mean": a.pck_mean.tolist(), "pck_std": a.pck_std.tolist()} if a.pck_mean is not None else {})})
+                    **({"pck_mean": a.pck_mean.tolist(), "pck_std": a.pck_std.tolist()}
+                       if a.pck_mean is not None else {})})
     print(json.dumps({"theta": table[names].to_dict("records"), "predictions": out}, indent=2))
     return 0

@@ -96,7 +96,8 @@ def truncated_system(alpha: float, fmu: str, elements: int = ELEMENTS, force_fil
     ``force_filter`` > 0: the sensor chain also low-passes the measured force (first-order dynamics with that
     time constant [s], after the noise, before the delay), as a force transducer and its filter would."""
     lower, upper = segment_parameters(alpha, elements)
-    system = System(f"active_truncation_alpha_{alpha}", [Component("Sigma1", fmu, lower), Component("Sigma2", fmu, upper)],
+    system = System(f"active_truncation_alpha_{alpha}",
+                    [Component("Sigma1", fmu, lower), Component("Sigma2", fmu, upper)],
                     abs_tol=EPS_F, rel_tol=0.0)
     for f in FORCE:
         system.connect(f"Sigma2.{f}_bottom", f"Sigma1.{f}_top", abs_tol=EPS_F)

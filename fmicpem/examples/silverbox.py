@@ -132,7 +132,8 @@ def write_study(out: Path, params: dict[str, float]) -> Path:
     entries = [f'\n[[diagnosis.parameter]]\nname = "osc.{n}"\nlower = {lo * params[n]!r}\nupper = {hi * params[n]!r}\n'
                for n, (lo, hi) in ranges.items()]
     entries.append(f'\n[[diagnosis.parameter]]\nname = "osc.k3"\nlower = {-100 * k!r}\nupper = {100 * k!r}\n')
-    text = STUDY.format(dt=dt, stop=1000 * dt, k=k, k_lo=0.9 * k, k_hi=1.1 * k, max_delay=20 * dt, parameters="".join(entries))
+    text = STUDY.format(dt=dt, stop=1000 * dt, k=k, k_lo=0.9 * k, k_hi=1.1 * k, max_delay=20 * dt,
+                        parameters="".join(entries))
     path = out / "diagnose.toml"
     path.write_text(text)
     return path

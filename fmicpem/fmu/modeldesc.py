@@ -84,7 +84,8 @@ def vars_header(spec: ModelSpec) -> str:
     ]
     lines += [f"#define VR_{v.name} {v.vr}" for v in reals]
     lines += [f"#define VI_{v.name} {v.vr}" for v in ints]
-    for prefix, group, ctype, fmt in (("R", reals, "double", _c_number), ("I", ints, "int", lambda s: str(int(s or 0)))):
+    for prefix, group, ctype, fmt in (("R", reals, "double", _c_number),
+                                      ("I", ints, "int", lambda s: str(int(s or 0)))):
         values = ", ".join(fmt(v.start) for v in group) or "0"
         codes = ", ".join(f"'{CAUSALITY_CODE[v.causality]}'" for v in group) or "0"
         names = ", ".join(f'"{v.name}"' for v in group) or '""'

@@ -3,9 +3,9 @@
 The master calls these methods up to millions of times, so they call the FMI C functions directly: through
 prototype-less ctypes pointers (no per-call argument conversion or checks) with preallocated ctypes arrays and
 scalars, which halves the cost of a call compared with fmpy's typed entry points (about 0.5 us instead of 1 us
-here). Values are 64-bit floats (FMI 2.0 Real, FMI 3.0 Float64) in the FMU's units. Any status worse than Warning (Discard, Error,
-Fatal) raises :class:`fmicpem.fmu.instance.FMUError` naming file, component, function, time and the FMU's
-last error message.
+here). Values are 64-bit floats (FMI 2.0 Real, FMI 3.0 Float64) in the FMU's units. Any status worse than
+Warning (Discard, Error, Fatal) raises :class:`fmicpem.fmu.instance.FMUError` naming file, component, function,
+time and the FMU's last error message.
 """
 
 from __future__ import annotations

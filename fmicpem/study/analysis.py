@@ -130,7 +130,8 @@ def _design(table: Table, names: list[str]) -> DesignSettings:
             table.fail(key, f"needs {len(controlled)} numbers (one per controlled theta), got {values!r}")
     if any(lo >= hi for lo, hi in zip(columns["lower"], columns["upper"])):
         table.fail("upper", "each upper bound must exceed its lower bound")
-    design = DesignSettings(tuple(controlled), *(tuple(float(v) for v in columns[k]) for k in ("lower", "upper", "cost")),
+    design = DesignSettings(tuple(controlled),
+                            *(tuple(float(v) for v in columns[k]) for k in ("lower", "upper", "cost")),
                             w1=table.get("w1", float, 1.0), w2=table.get("w2", float, 1.0),
                             k_sigma=table.get("k_sigma", float, 0.0))
     table.finish()
