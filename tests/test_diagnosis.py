@@ -277,14 +277,15 @@ def test_a_noise_free_drift_is_estimated_as_its_realisation_holds():
     """Drifts (rate 0.2 1/s, std 0.1, 5 ms steps, 60 s: the oscillator suite's) logged with next to no noise:
     the channel's noise level, the PSD floor of the log, then overstates the noise, and the fit must not take
     the drift's increments for it. Its rate must be within 10 % of the least-squares AR(1) rate of the drawn
-    paths themselves."""
+    paths themselves (both corrected for the same small-sample bias)."""
     from fmicpem.artefacts import ArtefactSpec
     from fmicpem.diagnosis.effects import apply_chain
     from fmicpem.diagnosis.events import drift_fits
+    from fmicpem.diagnosis.synthetic import drift_estimate
 
     dt, n, noise = 5e-3, 12001, np.array([1e-9, 1e-9])
     drift = apply_chain([ArtefactSpec("drift", {"rate": 0.2, "std": 0.1})], np.zeros((n, 2)), dt, 7, "truth")
-    realised = -np.log(np.sum(drift[1:] * drift[:-1]) / np.sum(drift[:-1] ** 2)) / dt  # both components
+    realised = drift_estimate(drift, dt)["rate"]  # both components
     (fit,) = drift_fits(_TwoComponentChain(drift, noise, dt, seed=6), Effects(), ["chain:c"])
     assert fit.x[0] == pytest.approx(realised, rel=0.10), (fit.x, realised)
 

@@ -297,6 +297,22 @@ def test_realised_drift_is_the_one_the_record_got(study):
     assert abs(found["rate"] / 0.2 - 1) > 0.2  # 2 correlation times in 10 s: far from the drawing rate
 
 
+@pytest.mark.parametrize("rate, duration, components", [(0.2, 60.0, 1), (0.1, 100.0, 2)])
+def test_the_drift_rate_estimate_is_unbiased_over_realisations(rate, duration, components):
+    # 1000 realisations of the suite's drifts (the oscillators': 0.2 1/s over 60 s; active truncation's: 0.1 1/s,
+    # two components with one rate, over 100 s), drawn by the drift artefact on 50 ms steps: drift_estimate's
+    # rates, less the small-sample bias 2 / (T m) (0.033 and 0.010 1/s, 17 % and 10 %), average to the rate
+    # that drew them within 3 % (the mean's standard error is 1.5 % and 1.1 %)
+    from fmicpem.artefacts import ArtefactChain, ArtefactSpec
+
+    dt, n, draws = 0.05, int(duration / 0.05), 1000
+    chain = ArtefactChain.from_specs([ArtefactSpec("drift", {"rate": rate, "std": 0.1})])
+    chain.reset(dt, n, 11, "spread", width=draws * components)
+    paths = chain.run(np.zeros((n + 1, draws * components)))
+    rates = [drift_estimate(paths[:, i * components:(i + 1) * components], dt)["rate"] for i in range(draws)]
+    assert abs(np.mean(rates) / rate - 1) < 0.03, np.mean(rates)
+
+
 @pytest.mark.parametrize("name", ["sensor_drift", "actuator_signal_loss"])
 def test_realised_parameters_approach_the_drawing_ones_over_a_long_realisation(name):
     # 12000 s: 2400 correlation times of the drift (standard error of the rate sqrt(2 / (rate T)) = 2.9 %), about

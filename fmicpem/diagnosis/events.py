@@ -269,6 +269,81 @@ def _kalman(e: np.ndarray, keep: np.ndarray, a: float, q: float, r: float, smoot
     return loglik, np.array(out)
 
 
+def drift_rate_bias(samples: int, dt: float) -> float:
+    """The first-order small-sample bias [1/s] of a drift rate estimated from ``samples`` samples in all (every
+    component's together, all with one rate) on the grid ``dt``: ``2 / (samples dt)``. The lag-1 coefficient
+    phi = exp(-rate dt) of a first-order Markov path with a known (zero) mean, estimated from n samples, runs low
+    by about 2 phi / n (the AR(1) coefficient's bias); so the rate -ln(phi) / dt runs high by 2 / (n dt), by
+    15 % on the oscillators' 60 s record of a 0.2 1/s drift. The least-squares and the maximum-likelihood
+    rates share it (``python benchmarks/random_effect_spread.py``: 0.230 and 0.231 1/s mean from 0.2)."""
+    return 2.0 / (samples * dt)
+
+
+class DriftLikelihood:
+    """The likelihood of residual components ``e = d + w`` by a Kalman filter per component: d a drift
+    (first-order Markov, stationary; one rate for all components, one std in the unit of the first
+    component), w white noise of each component's noise variance times one factor for all.
+
+    ``components``: per component (residual, kept samples, noise variance), the residual 0 where not kept;
+    ``ratio``: the std's unit in each component's units; ``dt``: the sampling step [s]. Parameters are fitted
+    as z = (ln rate [1/s], ln std [unit], ln(noise std / noise level)), the rate within (a tenth of the
+    record's inverse length, :data:`MAX_DRIFT_RATE_STEPS` / dt) and the noise factor within
+    :data:`NOISE_RANGE`."""
+
+    def __init__(self, components: list[tuple[np.ndarray, np.ndarray, float]], ratio: np.ndarray, dt: float):
+        self.components, self.ratio, self.dt = components, ratio, dt
+        self.samples = int(sum(keep.sum() for _, keep, _ in components))  # kept, all components together
+        self.duration = len(components[0][0]) * dt
+        self.slowest, self.fastest = np.log(0.1 / self.duration), np.log(MAX_DRIFT_RATE_STEPS / dt)
+
+    def white(self) -> tuple[float, float]:
+        """The white-noise-only model: its fitted noise factor (variance / noise variance) and log-likelihood
+        (factor 0 and -inf when the residual is zero)."""
+        factor = sum(float(np.sum(keep * e ** 2 / r)) for e, keep, r in self.components) / self.samples
+        if not factor > 0:
+            return 0.0, -math.inf
+        return factor, float(sum(-0.5 * np.sum(keep * (np.log(2 * np.pi * factor * r) + e ** 2 / (factor * r)))
+                                 for e, keep, r in self.components))
+
+    def clip(self, z: np.ndarray) -> np.ndarray:
+        return np.array([np.clip(z[0], self.slowest, self.fastest), z[1], np.clip(z[2], *NOISE_RANGE)])
+
+    def cost(self, z: np.ndarray) -> float:
+        """The negative log-likelihood at z (clipped to the bounds)."""
+        z = self.clip(z)
+        a, std2, v = np.exp(-np.exp(z[0]) * self.dt), np.exp(2 * z[1]), np.exp(2 * z[2])
+        return -sum(_kalman(e, keep, a, std2 * g * g * (1 - a * a), v * r)[0]
+                    for (e, keep, r), g in zip(self.components, self.ratio))
+
+    def fit(self, start: tuple[float, float] | None = None) -> tuple[np.ndarray, float]:
+        """(z at the maximum, clipped to the bounds; the negative log-likelihood there). Nelder-Mead at the
+        noise level first, then with the noise factor, from ``start`` (rate [1/s], std [unit]; default: a
+        correlation time of a fifth of the record and the residual's std)."""
+        from scipy import optimize
+
+        if start is None:
+            spread = np.concatenate([e[keep] / g for (e, keep, _), g in zip(self.components, self.ratio)])
+            z0 = np.array([np.log(1 / self.duration * 5), np.log(max(np.std(spread), np.sqrt(self.components[0][2])))])
+        else:
+            z0 = np.log(np.asarray(start, dtype=float))
+        options = {"xatol": 1e-3, "fatol": 1e-2}
+        at_level = optimize.minimize(lambda z: self.cost(np.append(z, 0.0)), z0, method="Nelder-Mead",
+                                     options=options)
+        z1 = np.append(at_level.x, 0.0)  # then the noise factor too, from the fit at the noise level
+        simplex = z1 + np.vstack([np.zeros(3), np.diag([0.1, 0.05, -0.5])])
+        best = optimize.minimize(self.cost, z1, method="Nelder-Mead", options={**options, "initial_simplex": simplex})
+        return self.clip(best.x), float(best.fun)
+
+    def reported(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(rate [1/s], std [unit]) and their 95 % intervals (rows) at the fitted z: the rate less
+        :func:`drift_rate_bias`, floored at the slowest rate looked for, the std as fitted."""
+        values = np.exp(z[:2])
+        interval = _log_interval(self.cost, z, values)
+        bias, slowest = drift_rate_bias(self.samples, self.dt), float(np.exp(self.slowest))
+        interval[0] = np.maximum(interval[0] - bias, slowest)
+        return np.array([max(values[0] - bias, slowest), values[1]]), interval
+
+
 def drift_fits(objective: Objective, fixed: Effects, locations: list[str], margin: float = 10.0,
                start: tuple[float, float] | None = None) -> list[Fit]:
     """A :class:`~.calibrate.Fit` per replayed chain whose residual a drift (first-order Markov bias, rate
@@ -277,19 +352,16 @@ def drift_fits(objective: Objective, fixed: Effects, locations: list[str], margi
     ``WANDER_FACTOR`` times the RMS of the replay's own wander there (:meth:`~.replay.Replayer.wander`: the
     slow error an open-loop replay from noisy logs makes by itself, which would otherwise pass for a drift).
 
-    Likelihoods by a Kalman filter per component. The white noise of each component has the variance of its
-    channel's noise level (:func:`~.records.noise_level`) times a factor that both models fit (one for all
-    components; the drift model's within :data:`NOISE_RANGE`): the noise level is the PSD floor of the logged
-    signal, which overstates the noise of a record that has little. With the variance fixed at the noise
-    level, the filter took part of a noise-free drift's increments for noise, and the oscillators' rate came
-    out 30 % below the realisation's (0.149 against 0.213 1/s).
+    Likelihoods by :class:`DriftLikelihood`. The white noise of each component has the variance of its
+    channel's noise level (:func:`~.records.noise_level`) times a factor that both models fit: the noise
+    level is the PSD floor of the logged signal, which overstates the noise of a record that has little.
+    With the variance fixed at the noise level, the filter took part of a noise-free drift's increments for
+    noise, and the oscillators' rate came out 30 % below the realisation's (0.149 against 0.213 1/s).
 
-    Its realisation is the smoothed drift of each component, replayed as a ``profile`` artefact, and found
-    again on validation records with the fitted rate, std and noise factor. ``start``: (rate [1/s], std
-    [signal unit]) to start the fit from (default: a correlation time of a fifth of the record and the
-    residual's std)."""
-    from scipy import optimize
-
+    The rate reported, and its interval, are the maximum-likelihood ones less :func:`drift_rate_bias`
+    (:meth:`DriftLikelihood.reported`). Its realisation is the smoothed drift of each component with the
+    maximum-likelihood parameters, replayed as a ``profile`` artefact, and found again on validation
+    records with them. ``start``: (rate [1/s], std [signal unit]) to start the fit from."""
     fits = []
     prediction = objective.prediction(fixed)
     dt = objective.record.dt
@@ -316,36 +388,15 @@ def drift_fits(objective: Objective, fixed: Effects, locations: list[str], margi
         components = parts(objective.record, prediction, objective.mask)
         if not all(r > 0 for _, _, r in components):
             continue
-        n = int(sum(keep.sum() for _, keep, _ in components))
-        white = sum(float(np.sum(keep * e ** 2 / r)) for e, keep, r in components) / n  # its noise factor
+        likelihood = DriftLikelihood(components, ratio, dt)
+        white, null = likelihood.white()
         if not white > 0:
             continue  # the replay matches the log exactly: nothing to explain
-        null = float(sum(-0.5 * np.sum(keep * (np.log(2 * np.pi * white * r) + e ** 2 / (white * r)))
-                         for e, keep, r in components))
-        n_samples = len(components[0][0])
-        slowest, fastest = np.log(0.1 / (n_samples * dt)), np.log(MAX_DRIFT_RATE_STEPS / dt)
-
-        def cost(z: np.ndarray, components=components, ratio=ratio) -> float:
-            """z = ln(rate [1/s]), ln(std [unit]), ln(noise std / noise level)."""
-            z = np.array([np.clip(z[0], slowest, fastest), z[1], np.clip(z[2], *NOISE_RANGE)])
-            a, std2, v = np.exp(-np.exp(z[0]) * dt), np.exp(2 * z[1]), np.exp(2 * z[2])
-            return -sum(_kalman(e, keep, a, std2 * g * g * (1 - a * a), v * r)[0]
-                        for (e, keep, r), g in zip(components, ratio))
-
-        duration = n_samples * dt
-        spread = np.concatenate([e[keep] / g for (e, keep, _), g in zip(components, ratio)])
-        z0 = np.array([np.log(1 / duration * 5), np.log(max(np.std(spread), np.sqrt(components[0][2])))]
-                      if start is None else [np.log(start[0]), np.log(start[1] / unit)])
-        options = {"xatol": 1e-3, "fatol": 1e-2}
-        at_level = optimize.minimize(lambda z: cost(np.append(z, 0.0)), z0, method="Nelder-Mead", options=options)
-        z1 = np.append(at_level.x, 0.0)  # then the noise factor too, from the fit at the noise level
-        simplex = z1 + np.vstack([np.zeros(3), np.diag([0.1, 0.05, -0.5])])
-        best = optimize.minimize(cost, z1, method="Nelder-Mead", options={**options, "initial_simplex": simplex})
-        d_bic = float(2 * (best.fun + null) + 2 * np.log(n))
+        z, cost = likelihood.fit(None if start is None else (start[0], start[1] / unit))
+        d_bic = float(2 * (cost + null) + 2 * np.log(likelihood.samples))
         if not d_bic < -margin:
             continue
-        best.x[0], best.x[2] = np.clip(best.x[0], slowest, fastest), np.clip(best.x[2], *NOISE_RANGE)
-        rate, std, v = float(np.exp(best.x[0])), float(np.exp(best.x[1])), float(np.exp(2 * best.x[2]))
+        rate, std, v = float(np.exp(z[0])), float(np.exp(z[1])), float(np.exp(2 * z[2]))
         floor = float(np.sqrt(np.mean(np.concatenate([(wander[s][keep] / unit) ** 2
                                                       for s, (_, keep, _) in zip(signals, components)]))))
         if not std > WANDER_FACTOR * floor:
@@ -364,11 +415,13 @@ def drift_fits(objective: Objective, fixed: Effects, locations: list[str], margi
         realisation = realise(objective.record, prediction, objective.mask)
         candidate = Candidate("drift", location, ("rate", "std"), (0.0, 0.0), (np.inf, np.inf), None, ())
         residual = objective.residuals(fixed + realisation)
-        fit = Fit(candidate, np.array([rate, std * unit]), float(residual @ residual), residual, None,
+        values, interval = likelihood.reported(z)
+        in_units = np.array([1.0, unit])
+        fit = Fit(candidate, values * in_units, float(residual @ residual), residual, None,
                   realisation=realisation, realise=realise)
         fit.delta_bic = d_bic
         fit.note = "realisation: the smoothed drift"
-        fit.interval = _log_interval(cost, best.x, np.array([rate, std * unit]))
+        fit.interval = interval * in_units[:, None]
         fits.append(fit)
     return fits
 

@@ -39,6 +39,7 @@ import pandas as pd
 
 from fmicpem.atomic import write_text_atomic
 from fmicpem.diagnosis.effects import Effect, Effects
+from fmicpem.diagnosis.events import drift_rate_bias
 from fmicpem.master import CoSimulation
 from fmicpem.study import Study, load_study
 from fmicpem.study.excitation import Excitation, ExcitationSum, make_excitation
@@ -641,9 +642,10 @@ def realised_parameters(case: SyntheticCase) -> dict[tuple[str, str], dict[str, 
 
 def drift_estimate(d: np.ndarray, dt: float) -> dict[str, float]:
     """Rate [1/s] and std of a drift path ``d`` (samples x components, one rate for all) on the grid ``dt``:
-    ``-ln(phi) / dt`` with phi the least-squares lag-1 coefficient, and the RMS of d."""
+    ``-ln(phi) / dt`` with phi the least-squares lag-1 coefficient, less its small-sample bias (as the
+    diagnosis's: :func:`~fmicpem.diagnosis.events.drift_rate_bias`), and the RMS of d."""
     phi = float(np.sum(d[1:] * d[:-1]) / np.sum(d[:-1] ** 2))
-    return {"rate": -math.log(phi) / dt, "std": float(np.sqrt(np.mean(d ** 2)))}
+    return {"rate": -math.log(phi) / dt - drift_rate_bias(d.size, dt), "std": float(np.sqrt(np.mean(d ** 2)))}
 
 
 def loss_estimate(events: Sequence[tuple[int, int]], n_steps: int, dt: float) -> dict[str, float]:
