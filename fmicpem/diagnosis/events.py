@@ -15,6 +15,10 @@ the loss process: its parameters (``probability`` per step, ``rate`` = 1 / mean 
 for a selected loss by :class:`LossProcess`, which runs the same search on records simulated by the
 closed loop with losses drawn at trial parameters (indirect inference). A candidate that is not selected
 reports the parameters as found (events per step, 1 / mean found duration).
+
+A drift (a slowly wandering bias) is the other random effect: :func:`drift_fits` compares a Kalman-filter
+likelihood of a first-order Markov drift plus white noise (:class:`DriftLikelihood`) with white noise alone,
+and replays the smoothed drift as a ``profile`` artefact.
 """
 
 from __future__ import annotations
@@ -274,8 +278,10 @@ def drift_rate_bias(samples: int, dt: float) -> float:
     component's together, all with one rate) on the grid ``dt``: ``2 / (samples dt)``. The lag-1 coefficient
     phi = exp(-rate dt) of a first-order Markov path with a known (zero) mean, estimated from n samples, runs low
     by about 2 phi / n (the AR(1) coefficient's bias); so the rate -ln(phi) / dt runs high by 2 / (n dt), by
-    15 % on the oscillators' 60 s record of a 0.2 1/s drift. The least-squares and the maximum-likelihood
-    rates share it (``python benchmarks/random_effect_spread.py``: 0.230 and 0.231 1/s mean from 0.2)."""
+    17 % on the oscillators' 60 s record of a 0.2 1/s drift. Less it, the least-squares rate of a path
+    averages within 3 % of the drawing rate over 1000 realisations (tests/test_diagnosis_synthetic.py); the
+    maximum-likelihood fit's own bias is about four fifths of it (``python
+    benchmarks/random_effect_spread.py``, docs/diagnosis.md "Limits")."""
     return 2.0 / (samples * dt)
 
 
@@ -306,6 +312,7 @@ class DriftLikelihood:
                                  for e, keep, r in self.components))
 
     def clip(self, z: np.ndarray) -> np.ndarray:
+        """z with the rate and the noise factor within their bounds."""
         return np.array([np.clip(z[0], self.slowest, self.fastest), z[1], np.clip(z[2], *NOISE_RANGE)])
 
     def cost(self, z: np.ndarray) -> float:
