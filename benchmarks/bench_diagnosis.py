@@ -36,8 +36,8 @@ from fmicpem.fmu import build_all
 
 RESULTS = Path(__file__).resolve().parent / "results" / "diagnosis_suite.csv"
 COLUMNS = ["system", "case", "noise", "injected", "found", "effect_ok", "location_ok", "ambiguous_ok",
-           "parameter_error", "realised_error", "parameter_ok", "gap_reduction", "true_gap_reduction", "gap_ratio",
-           "gap_ok", "null_ok", "extra_effects", "wall_time", "error"]
+           "parameter_error", "realised_error", "parameter_ok", "interval_ok", "gap_reduction", "true_gap_reduction",
+           "gap_ratio", "gap_ok", "null_ok", "extra_effects", "wall_time", "error"]
 
 
 def main() -> None:
@@ -74,7 +74,8 @@ def main() -> None:
         print("\n## Totals (fraction of cases passing each check; targets: "
               + ", ".join(f"{k} >= {v:g}" for k, v in TARGETS.items()) + ")\n")
         totals = table[table["case"] == "TOTAL"]
-        print(totals[["noise", *TARGETS, "parameter_error", "gap_ratio", "targets_met"]].to_string(index=False))
+        print(totals[["noise", *TARGETS, "parameter_error", "gap_ratio", "interval_ok", "targets_met"]]
+              .to_string(index=False))
     print(f"\nwritten {args.out} ({time.perf_counter() - started:.0f} s)")
 
 

@@ -250,6 +250,28 @@ def test_score_parameter_error_is_relative_to_the_deviation_and_tolerance_depend
     assert prefixed["effect_ok"] and prefixed["parameter_error"] == 0.0
 
 
+def test_score_interval_ok_says_whether_the_reported_intervals_hold_the_true_parameters():
+    # the delay case's true duration is 15 ms; a parameter is held when low <= 0.015 <= high
+    def delay(low, high, location="chain:actuator"):  # noqa: ANN001, ANN202
+        return {"effect": "delay", "location": location,
+                "parameters": {"duration": {"value": 0.0155, "low": low, "high": high}}}
+
+    def held(c, *items):  # noqa: ANN001, ANN202
+        return score_case(c, _summary(*items), {"validation": 0.9})["interval_ok"]
+
+    assert held(DELAY, delay(0.014, 0.016)) is True
+    assert held(DELAY, delay(0.0151, 0.016)) is False
+    assert held(DELAY, delay(None, None)) is None  # reported without an interval
+    assert held(DELAY, delay(0.014, 0.016, "chain:sensor")) is None  # not found
+    gain = {"effect": "gain", "location": "chain:sensor",
+            "parameters": {"factor": {"value": 1.05, "low": 1.049, "high": 1.051}}}
+    combined = case("delay_and_sensor_gain")  # gain 1.05 and the delay: both must be held
+    assert held(combined, gain, delay(0.014, 0.016)) is True
+    assert held(combined, dict(gain, parameters={"factor": {"value": 1.06, "low": 1.055, "high": 1.065}}),
+                delay(0.014, 0.016)) is False
+    assert held(case("null"), gain) is None  # a null case has nothing to hold
+
+
 def test_score_parameter_error_uses_the_fmu_default_when_the_system_file_sets_none():
     stiff = case("axial_stiffness_mismatch", "active_truncation")  # E: 8.513e9 (FMU default) -> 1.0216e10
     row = score_case(stiff, _summary(_item("parameter", "component:Sigma2", youngs_modulus=1.0e10)),
@@ -345,6 +367,13 @@ def test_suite_totals_against_the_targets():
     assert math.isclose(totals.loc[0.01, "effect_ok"], 0.5) and not totals.loc[0.01, "targets_met"]
     assert bool(totals.loc[0.0, "targets_met"]) and not totals.loc["all", "targets_met"]
     assert set(TARGETS) <= set(totals.columns)
+    # interval_ok is counted where a diagnosis reported intervals (none of these did), and decides no target
+    assert math.isnan(totals.loc["all", "interval_ok"])
+    held = dict(good, selected=[{"effect": "delay", "location": "chain:actuator",
+                                 "parameters": {"duration": {"value": 0.0155, "low": 0.0152, "high": 0.016}}}])
+    rows.append(score_case(dataclasses.replace(DELAY, noise=0.0), held, {"validation": 0.9}))
+    totals = suite_totals(pd.DataFrame(rows)).set_index("noise")
+    assert totals.loc[0.0, "interval_ok"] == 0.0 and bool(totals.loc[0.0, "targets_met"])
 
 
 def test_a_kept_suite_resumes_without_rediagnosing(tmp_path, monkeypatch):

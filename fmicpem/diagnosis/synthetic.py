@@ -30,7 +30,7 @@ import json
 import math
 import time
 import zlib
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -482,26 +482,42 @@ def _reduction(values: object) -> float:
     return math.nan if values is None else float(values)
 
 
+def _diagnosed(case: SyntheticCase, selected: Sequence[Mapping], truth: Mapping[tuple[str, str], Mapping[str, float]]
+               ) -> Iterator[tuple[Effect, str, float, Mapping | float | None]]:
+    """Per parameter of each true effect of ``case`` (its parameters, or those in ``truth`` for the effects it
+    names): (the effect, the parameter's name, its true value, the diagnosed entry of the ``selected`` effect
+    that matches it, {"value", "low", "high"} or a number; None when the effect or the parameter was not
+    found)."""
+    found = _found_keys(selected)
+    for effect, key in zip(case.effects.items, _true_keys(case)):
+        match = next((item for item, k in zip(selected, found) if k == key), None)
+        fitted = {} if match is None else {_parameter_name(n, effect.location): v
+                                           for n, v in (match.get("parameters") or {}).items()}
+        for name, true in truth.get(key, effect.params).items():
+            yield effect, name, float(true), fitted.get(name)
+
+
 def _largest_error(case: SyntheticCase, selected: Sequence[Mapping],
                    truth: Mapping[tuple[str, str], Mapping[str, float]]) -> float:
     """The largest relative parameter error of the diagnosed ``selected`` effects against the true effects of
     ``case`` (their parameters, or those in ``truth`` for the effects it names); NaN if one was not found."""
     errors = []
-    found = _found_keys(selected)
-    for effect, key in zip(case.effects.items, _true_keys(case)):
-        match = next((item for item, k in zip(selected, found) if k == key), None)
-        if match is None:
-            errors.append(math.nan)
-            continue
-        fitted = {_parameter_name(n, effect.location): v for n, v in (match.get("parameters") or {}).items()}
-        for name, true in truth.get(key, effect.params).items():
-            value = fitted.get(name)
-            value = value.get("value") if isinstance(value, Mapping) else value
-            if value is None:
-                errors.append(math.nan)
-                continue
-            errors.append(abs(float(value) - float(true)) / _reference(case, effect, name, float(true)))
+    for effect, name, true, entry in _diagnosed(case, selected, truth):
+        value = entry.get("value") if isinstance(entry, Mapping) else entry
+        errors.append(math.nan if value is None else abs(float(value) - true) / _reference(case, effect, name, true))
     return math.nan if any(math.isnan(e) for e in errors) else max(errors)
+
+
+def _within_intervals(case: SyntheticCase, selected: Sequence[Mapping]) -> bool | None:
+    """Whether every true parameter of ``case`` lies within the 95 % interval the diagnosis reports for it;
+    None when an effect, a parameter or an interval is missing (a candidate reported without intervals)."""
+    held = []
+    for _, _, true, entry in _diagnosed(case, selected, {}):
+        low, high = (entry.get("low"), entry.get("high")) if isinstance(entry, Mapping) else (None, None)
+        if low is None or high is None or not (math.isfinite(low) and math.isfinite(high)):
+            return None
+        held.append(low <= true <= high)
+    return all(held) if held else None
 
 
 def score_case(case: SyntheticCase, diagnosis: Mapping, true_gap: Mapping,
@@ -521,7 +537,8 @@ def score_case(case: SyntheticCase, diagnosis: Mapping, true_gap: Mapping,
     the no-effect value, see :data:`IDENTITY`; NaN when the effect was not found), ``parameter_ok``,
     ``realised_error`` (the same with a random effect's parameters replaced by what its realisation holds,
     ``realised``: :func:`realised_parameters`; the diagnosis's own share of the error, reported beside
-    ``parameter_error``, which alone decides ``parameter_ok``),
+    ``parameter_error``, which alone decides ``parameter_ok``), ``interval_ok`` (every true parameter within
+    the 95 % interval the diagnosis reports for it; None without intervals; reported, not a target),
     ``gap_reduction`` / ``true_gap_reduction`` (validation), ``gap_ratio`` and ``gap_ok`` (at least
     :data:`GAP_FRACTION` of the true reduction; if the true effect does not reduce the gap, no worse than
     it), ``null_ok`` (null case: not flagged). Checks that do not apply are None.
@@ -536,7 +553,8 @@ def score_case(case: SyntheticCase, diagnosis: Mapping, true_gap: Mapping,
         "found": " + ".join(_label(*k) for k in found) or "-",
         "significant": significant, "verdict": str(diagnosis.get("verdict", "")),
         "effect_ok": None, "location_ok": None, "ambiguous_ok": None, "parameter_error": math.nan,
-        "realised_error": math.nan, "parameter_ok": None, "gap_reduction": math.nan, "true_gap_reduction": math.nan,
+        "realised_error": math.nan, "parameter_ok": None, "interval_ok": None, "gap_reduction": math.nan,
+        "true_gap_reduction": math.nan,
         "gap_ratio": math.nan, "gap_ok": None, "null_ok": None, "extra_effects": max(0, len(found) - len(true_keys)),
     }
     if case.null:
@@ -559,6 +577,7 @@ def score_case(case: SyntheticCase, diagnosis: Mapping, true_gap: Mapping,
     row["realised_error"] = _largest_error(case, selected, realised or {})
     row["parameter_ok"] = (not math.isnan(row["parameter_error"])
                            and row["parameter_error"] <= parameter_tolerance(case.noise))
+    row["interval_ok"] = _within_intervals(case, selected)
 
     reduction = _reduction((diagnosis.get("gap_reduction") or {}).get("validation")) if significant else 0.0
     true_reduction = _reduction(true_gap.get("validation"))
@@ -679,6 +698,8 @@ def suite_totals(rows: pd.DataFrame) -> pd.DataFrame:
         total["parameter_error"] = float(part["parameter_error"].max()) if part["parameter_error"].notna().any() \
             else math.nan
         total["gap_ratio"] = float(part["gap_ratio"].min()) if part["gap_ratio"].notna().any() else math.nan
+        held = part["interval_ok"].dropna() if "interval_ok" in part else pd.Series(dtype=bool)
+        total["interval_ok"] = float(held.astype(bool).mean()) if len(held) else math.nan  # not a target
         total["targets_met"] = met
         out.append(total)
     return pd.DataFrame(out)
