@@ -47,7 +47,8 @@ def sandwich_sd(fit: Fit, lengths: list[int], bandwidth: int) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--case", nargs="*", default=["sensor_gain", "damping_mismatch", "stiffness_mismatch"])
+    parser.add_argument("--case", nargs="*", default=["sensor_gain", "damping_mismatch", "stiffness_mismatch"],
+                        choices=[c.name for c in synthetic.CASES if c.system == "oscillator"])
     parser.add_argument("--seeds", type=int, default=10)
     args = parser.parse_args()
     warnings.simplefilter("ignore")
@@ -57,6 +58,8 @@ def main() -> None:
     folder = Path(tempfile.mkdtemp())
     for name in args.case:
         case = synthetic.case(name, "oscillator")
+        if len(case.effects.items) != 1 or case.effects.items[0].kind in synthetic.RANDOM_KINDS:
+            parser.error(f"--case {name}: only cases of one deterministic effect have a single candidate")
         (effect,) = case.effects.items
         study = load_study(case.study)
         setup = read_setup(study)
