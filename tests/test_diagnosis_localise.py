@@ -270,10 +270,11 @@ def test_figures_and_report_are_written(tmp_path):
     assert "&lt;best&gt;" in page and "<best>" not in page  # text is escaped
     assert page.count("data:image/png;base64,") == len(paths) and "src='ba.png'" not in page
     assert "93.0 %" in page and "[88.0 %, 95.0 %]" in page and "run2.csv" in page and "Sigma1.F" in page
+    assert "Intervals are 95 %" in page  # the intervals' caveat, under the selected effects
 
 
 def test_report_tolerates_a_minimal_diagnosis(tmp_path):
     page = write_report({"verdict": "no significant gap", "significant": False}, {}, tmp_path / "r.html").read_text()
-    assert "no significant gap" in page and "Candidates" not in page
+    assert "no significant gap" in page and "Candidates" not in page and "Intervals are 95 %" not in page
     missing = write_report({"verdict": "v"}, {"gone": tmp_path / "gone.png"}, tmp_path / "m.html").read_text()
     assert "figure gone missing" in missing

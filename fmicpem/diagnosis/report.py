@@ -127,6 +127,12 @@ _CANDIDATE_HEADERS = ["rank", "effect", "location", "fitted parameters [interval
                       "gap removed", "validation gap removed", "note"]
 
 
+_INTERVALS_CAVEAT = ("<p>Intervals are 95 %. Those of effects fitted by least squares (all but a drift and a "
+                     "signal loss) cover the noise on the compared signals, not what the noise on the measured "
+                     "inputs does to the fit: on the project's synthetic records with 1 % noise the fitted "
+                     "values scatter 1.7 to 6.4 times more (docs/diagnosis.md, Limits).</p>")
+
+
 def _candidate_rows(candidates: Sequence[Mapping]) -> list[list[str]]:
     return [[_number(c.get("rank")), c.get("effect", "?"), c.get("location", "?"), _parameters(c.get("parameters")),
              _number(c.get("score")), _number(c.get("delta_bic")), _percent(c.get("gap_removed")),
@@ -135,7 +141,8 @@ def _candidate_rows(candidates: Sequence[Mapping]) -> list[list[str]]:
 
 def _candidates(d: Mapping) -> str:
     selected = d.get("selected") or []
-    chosen = _table(_CANDIDATE_HEADERS, _candidate_rows(selected)) if selected else "<p>No effect selected.</p>"
+    chosen = (_table(_CANDIDATE_HEADERS, _candidate_rows(selected)) + _INTERVALS_CAVEAT if selected
+              else "<p>No effect selected.</p>")
     ambiguous = "".join(f"<li>{html.escape(' vs '.join(map(str, a.get('candidates', []))))}: "
                         f"{html.escape(str(a.get('reason', '')))}</li>" for a in d.get("ambiguous") or [])
     ranked = sorted(d.get("candidates") or [], key=lambda c: (c.get("rank") is None, c.get("rank") or 0))
