@@ -1,14 +1,17 @@
 """Are a calibrated candidate's intervals as wide as its scatter over noise realisations?
 
 Run: ``python benchmarks/interval_spread.py [--case sensor_gain damping_mismatch stiffness_mismatch]
-[--seeds 10]`` (93 s for the three cases on one core).
+[--seeds 10]`` (about 5 minutes for the three cases on one core).
 
 For each oscillator case of the suite (:data:`fmicpem.diagnosis.synthetic.CASES`), this script generates
 calibration records with ``--seeds`` measurement-noise seeds (1 % noise). On each it calibrates the true
-effect's candidate alone, as the diagnosis does (:func:`fmicpem.diagnosis.calibrate.calibrate`). It prints:
+effect's candidate alone on the diagnosis's objective (error scales, :func:`fmicpem.diagnosis.calibrate.calibrate`).
+It prints:
 - the fitted values' mean and scatter over the seeds;
-- the standard deviation the diagnosis reports (:func:`~fmicpem.diagnosis.calibrate.intervals`: Gauss-Newton,
-  inflated by the effective sample size), and how often its 95 % interval holds the true value;
+- the least-squares standard deviation (:func:`~fmicpem.diagnosis.calibrate.intervals`: Gauss-Newton,
+  inflated by the effective sample size) and how often its 95 % interval holds the true value;
+- the bootstrap spread over measurement noise (:mod:`fmicpem.diagnosis.bootstrap`, 50 draws, the study's seed)
+  and how often the interval the diagnosis reports for a selected effect (the wider of the two) holds it;
 - for comparison, Newey-West (Bartlett) sandwich standard deviations at several bandwidths. They are computed
   from the score series summed over the compared signals at each step; the diagnosis does not use them.
 """
@@ -23,10 +26,11 @@ from pathlib import Path
 import numpy as np
 
 from fmicpem.diagnosis import synthetic
+from fmicpem.diagnosis.bootstrap import NoiseBootstrap
 from fmicpem.diagnosis.calibrate import Fit, Objective, calibrate, effective_size, intervals
 from fmicpem.diagnosis.candidates import library
 from fmicpem.diagnosis.records import read_record
-from fmicpem.diagnosis.replay import Replayer, scales
+from fmicpem.diagnosis.replay import Replayer, error_scales
 from fmicpem.diagnosis.setup import read_setup
 from fmicpem.study import load_study
 
@@ -52,9 +56,9 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=10)
     args = parser.parse_args()
     warnings.simplefilter("ignore")
-    print("| case | parameter | true | mean | scatter (sd) | reported sd | held | "
+    print("| case | parameter | true | mean | scatter (sd) | least-squares sd | held | bootstrap sd | held | "
           + " | ".join(f"Newey-West sd, {b} steps" for b in BANDWIDTHS) + " |")
-    print("|---" * (7 + len(BANDWIDTHS)) + "|")
+    print("|---" * (9 + len(BANDWIDTHS)) + "|")
     folder = Path(tempfile.mkdtemp())
     for name in args.case:
         case = synthetic.case(name, "oscillator")
@@ -70,22 +74,26 @@ def main() -> None:
                                              excitation=case.calibration.excitation(study), seed=100 + seed,
                                              duration=case.duration)
             record = read_record(path, setup.channels, study.settings.dt, inputs=replayer.inputs)
-            objective = Objective(replayer, record, scales(record, replayer.compared))
+            objective = Objective(replayer, record, error_scales(replayer, record))
             candidate = next(c for c in library(replayer, record).candidates
                              if c.kind == effect.kind and c.location == effect.location
                              and (c.kind != "parameter" or set(c.names) == set(effect.params)))
             fit = calibrate(candidate, objective)
             lengths = [len(record.signals[s]) for s in replayer.compared]
-            low, high = intervals(fit, len(fit.residual), effective_size(fit.residual, lengths))[0]
-            rows.append([fit.x[0], (high - low) / 2 / 1.96, low, high,
+            n_eff = effective_size(fit.residual, lengths)
+            low, high = intervals(fit, len(fit.residual), n_eff)[0]
+            spread = NoiseBootstrap(objective, [fit], fit.effects, study.settings.seed).run().spread(0)
+            wide_low, wide_high = intervals(fit, len(fit.residual), n_eff, at_least=spread[:1])[0]
+            rows.append([fit.x[0], (high - low) / 2 / 1.96, low, high, spread[0], wide_low, wide_high,
                          *(sandwich_sd(fit, lengths, b) for b in BANDWIDTHS)])
         r = np.array(rows)
         parameter = candidate.names[0]
         true = float(next(iter(effect.params.values())))
         held = np.mean((r[:, 2] <= true) & (true <= r[:, 3]))
+        held_wide = np.mean((r[:, 5] <= true) & (true <= r[:, 6]))
         print(f"| {name} | {parameter} | {true:g} | {r[:, 0].mean():.6g} | {r[:, 0].std(ddof=1):.3g} | "
-              f"{r[:, 1].mean():.3g} | {held:.2f} | " + " | ".join(f"{v:.3g}" for v in r[:, 4:].mean(axis=0)) + " |",
-              flush=True)
+              f"{r[:, 1].mean():.3g} | {held:.2f} | {r[:, 4].mean():.3g} | {held_wide:.2f} | "
+              + " | ".join(f"{v:.3g}" for v in r[:, 7:].mean(axis=0)) + " |", flush=True)
 
 
 if __name__ == "__main__":

@@ -237,7 +237,7 @@ def diagnosis_dict(t: np.ndarray, measured: dict, simulated: dict) -> dict:
         "ambiguous": [{"candidates": ["delay @ chain:actuator", "first_order @ chain:actuator"],
                        "reason": "narrowband excitation"}],
         "gap_after": {"calibration": gaps, "validation": {"run2.csv": gaps}},
-        "gap_reduction": {"calibration": 0.93, "validation": {"run2.csv": 0.9}, "interval": [0.88, 0.95]},
+        "gap_reduction": {"calibration": 0.93, "validation": {"run2.csv": 0.9}, "interval": {"calibration": [0.88, 0.95], "validation": {"run2.csv": [0.85, 0.92]}}},
         "timings": {"total_s": 12.5, "calibration_s": 10.0},
     }
 
@@ -270,6 +270,7 @@ def test_figures_and_report_are_written(tmp_path):
     assert "&lt;best&gt;" in page and "<best>" not in page  # text is escaped
     assert page.count("data:image/png;base64,") == len(paths) and "src='ba.png'" not in page
     assert "93.0 %" in page and "[88.0 %, 95.0 %]" in page and "run2.csv" in page and "Sigma1.F" in page
+    assert "[85.0 %, 92.0 %]" in page  # the validation record's gap-reduction interval
     assert "Intervals are 95 %" in page  # the intervals' caveat, under the selected effects
 
 

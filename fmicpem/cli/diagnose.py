@@ -53,6 +53,12 @@ def run(args: argparse.Namespace) -> int:
         values = ", ".join(f"{k} = {v['value']:.4g} [{_fmt(v['low'])}, {_fmt(v['high'])}]"
                            for k, v in c["parameters"].items())
         print(f"  {c['effect']} at {c['location']}: {values} (delta BIC {c['delta_bic']:.1f})")
+    intervals = (summary.get("gap_reduction") or {}).get("interval")
+    if intervals:
+        pairs = [("calibration", intervals.get("calibration")), ("held-out window", intervals.get("held_out_window")),
+                 *((f"validation {k}", v) for k, v in intervals["validation"].items())]
+        print("  gap reduction, 95 % interval: " + "; ".join(
+            f"{name} [{100 * pair[0]:.1f} %, {100 * pair[1]:.1f} %]" for name, pair in pairs if pair))
     for p in summary.get("pruned", []):
         print(f"  pruned: {p['label']}: {p['reason']}")
     for r in summary.get("refused", []):

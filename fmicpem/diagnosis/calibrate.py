@@ -11,7 +11,8 @@ for non-smooth one-parameter effects (quantisation, saturation, zero-order hold)
 Residuals of time series are autocorrelated, so the information criterion uses an effective sample size
 ``n_eff = n (1 - rho) / (1 + rho)`` (rho: lag-1 autocorrelation of the residual of the best fit, per
 signal): ``BIC = n_eff ln(RSS / n) + k ln(n_eff)``; parameter intervals are the Gauss-Newton covariance
-``s^2 (J^T J)^-1`` inflated by ``n / n_eff`` (95 %, normal).
+``s^2 (J^T J)^-1`` inflated by ``n / n_eff`` (95 %, normal); those of the selected effects are widened to
+their spread over measurement noise where that is larger (:mod:`.bootstrap`).
 """
 
 from __future__ import annotations
@@ -104,6 +105,7 @@ class Fit:
     delta_bic: float | None = None  # set by random effects whose criterion comes from their own likelihood
     note: str = ""  # how a random effect's parameters were obtained (the report's note)
     realised: dict = field(default_factory=dict, repr=False)  # a random effect's realisations on held-out records
+    noise_sd: np.ndarray | None = None  # the parameters' spread over measurement noise (:mod:`.bootstrap`)
 
     @property
     def n_parameters(self) -> int:
@@ -288,9 +290,10 @@ def delta_bic(rss: float, rss_reference: float, k: int, n_eff: float) -> float:
     return float(n_eff * np.log(max(rss, 1e-300) / max(rss_reference, 1e-300)) + k * np.log(n_eff))
 
 
-def intervals(fit: Fit, n: int, n_eff: float, level: float = 0.95) -> np.ndarray:
+def intervals(fit: Fit, n: int, n_eff: float, level: float = 0.95, at_least: np.ndarray | None = None) -> np.ndarray:
     """``(k, 2)`` lower/upper bounds of the parameters (Gauss-Newton, inflated by n / n_eff; clipped to the
-    bounds); NaN where the Jacobian does not determine a parameter."""
+    bounds); NaN where the Jacobian does not determine a parameter. ``at_least``: standard deviations of the
+    parameters from elsewhere (:mod:`.bootstrap`); the interval is then the wider of the two."""
     from scipy.stats import norm
 
     k = len(fit.x)
@@ -303,6 +306,8 @@ def intervals(fit: Fit, n: int, n_eff: float, level: float = 0.95) -> np.ndarray
     except np.linalg.LinAlgError:
         return np.full((k, 2), np.nan)
     sd = np.sqrt(np.clip(np.diag(cov)[:k], 0, None))
+    if at_least is not None:
+        sd = np.maximum(sd, at_least)
     z = norm.ppf(0.5 + level / 2)
     lo = np.maximum(fit.x - z * sd, fit.candidate.lower)
     hi = np.minimum(fit.x + z * sd, fit.candidate.upper)

@@ -1,5 +1,6 @@
 """The diagnosis itself: records -> gap before -> localisation -> screened, calibrated candidates ->
-selected effects (greedy, with a stopping rule) -> gap after, on the calibration and validation records.
+selected effects (greedy, with a stopping rule) -> their intervals -> gap after, on the calibration and
+validation records.
 
 Decision rules (all stated in the report):
 
@@ -34,7 +35,9 @@ Decision rules (all stated in the report):
   re-calibrated without it, and dropped when the close-call rule above prefers the set without it (e.g. a
   constant bias found before a drift, whose realisation follows any offset); the survivors are reported
   ranked by their own contribution, the pruned effects with the reason. If the survivors' closed-loop gap
-  is not below the model's, the forward selection is kept unpruned (each of its steps lowered that gap).
+  is not below the model's, the forward selection is kept unpruned (each of its steps lowered that gap);
+- last, the intervals of the selected least-squares effects are widened to their spread over measurement
+  noise, and the gap reductions get intervals from it (:mod:`.bootstrap`).
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fmicpem.diagnosis.bootstrap import DRAWS, STREAM, NoiseBootstrap, NoiseDraws, bootstrapped, draw_predictions
 from fmicpem.diagnosis.calibrate import Fit, Objective, calibrate, delta_bic, effective_size, intervals
 from fmicpem.diagnosis.candidates import Library, library, places
 from fmicpem.diagnosis.effects import Effects
@@ -221,13 +225,25 @@ class Diagnosis:
             for f in selected:
                 if f.candidate.kind == "signal_loss":
                     self._estimate_loss(workers, f, sum((g.effects for g in selected if g is not f), Effects()))
+            bootstrap_started = time.perf_counter()
+            noise = (self._noise_bootstrap(workers, objective, selected, chosen_rows, fixed)
+                     if any(bootstrapped(f) for f in selected) else None)
+            bootstrap_s = time.perf_counter() - bootstrap_started
         self.progress("replaying the model with the selected effects")
         realised = {record.key: fixed} | ({h.record.key: h.fixed for h in held} if self.validation else {})
         after = {r.key: rep.closed_loop(r, realised[r.key]) for r in [record, *self.validation]} if selected else {}
         predictions = {(k, "before"): v for k, v in before.items()} | {(k, "after"): v for k, v in after.items()}
         summary = self._summary(lib, rounds, chosen_rows, ambiguous, refused, predictions, held_mask)
+        if noise is not None and noise.used:
+            self.progress("carrying the parameters' spread to the gap reductions")
+            started_reduction = time.perf_counter()
+            summary["gap_reduction"]["interval"] = self._reduction_intervals(noise, realised, predictions, held_mask)
+            bootstrap_s += time.perf_counter() - started_reduction
+        summary["bootstrap"] = None if noise is None else {"draws": noise.draws, "used": noise.used,
+                                                           "seed": noise.seed, "stream": STREAM}
         summary["forward"], summary["pruned"] = forward, pruned
-        summary["timings"] = {"total_s": time.perf_counter() - started, "evaluations": objective.evaluations}
+        summary["timings"] = {"total_s": time.perf_counter() - started, "evaluations": objective.evaluations,
+                              "bootstrap_s": bootstrap_s}
         return DiagnosisResult(summary, selected, first_fits, predictions, [record, *self.validation], self.setup,
                                rep, held_mask)
 
@@ -246,6 +262,41 @@ class Diagnosis:
         fit.interval = np.array([[p[n]["low"], p[n]["high"]] for n in fit.candidate.names])
         fit.note = (f"{fit.events} loss events found in the calibration record; probability and rate from "
                     f"{process.runs} closed-loop simulated records (indirect inference, seed {seed})")
+
+    def _noise_bootstrap(self, workers: Workers, objective: Objective, selected: list[Fit], rows: list[dict],
+                         fixed: Effects) -> NoiseDraws:
+        """The selected least-squares effects' spread over measurement noise (:mod:`.bootstrap`, its draws on
+        ``workers``); their intervals are widened to it where it is larger. ``rows``: their candidate rows."""
+        self.progress(f"bootstrap: {DRAWS} cut replays with new measurement noise")
+        noise = NoiseBootstrap(objective, selected, fixed, self.study.settings.seed, DRAWS,
+                               workers.noise_residuals).run()
+        n_eff = {id(r["fit"]): r["n_eff"] for r in rows}
+        for i, f in enumerate(selected):
+            spread = noise.spread(i)
+            if spread is not None:
+                f.noise_sd = spread[:len(f.x)]
+                f.interval = intervals(f, len(f.residual), n_eff[id(f)], at_least=f.noise_sd)
+        return noise
+
+    def _reduction_intervals(self, noise: NoiseDraws, realised: dict[str, Effects], predictions: dict,
+                             held_mask: np.ndarray | None) -> dict:
+        """95 % intervals (2.5 and 97.5 % points over the draws, :func:`~.bootstrap.draw_predictions`) of the
+        gap reductions of the summary: ``calibration``, ``validation`` per record, ``held_out_window``."""
+        rep = self.replayer
+        out: dict = {"validation": {}}
+        for r in [self.record, *self.validation]:
+            masks = {"calibration" if r is self.record else r.key: None}
+            if r is self.record and held_mask is not None:
+                masks["held_out_window"] = held_mask
+            before = {k: _total(_gaps(r, predictions[(r.key, "before")], rep.compared, m)) for k, m in masks.items()}
+            values: dict[str, list[float]] = {k: [] for k in masks}
+            for p in draw_predictions(rep, r, realised[r.key], predictions[(r.key, "after")], noise):
+                for k, m in masks.items():
+                    values[k].append(1 - _total(_gaps(r, p, rep.compared, m)) / before[k])
+            for k, v in values.items():
+                bounds = [float(np.percentile(v, 2.5)), float(np.percentile(v, 97.5))] if v else None
+                (out if r is self.record else out["validation"])[k] = bounds
+        return out
 
     @staticmethod
     def _row(f: Fit, held: list[_HeldOut], rss_now: float, held_now: float, n_eff: float) -> dict:
@@ -439,13 +490,18 @@ def _candidate_row(row: dict, rank: int) -> dict:
     iv = f.interval if f.interval is not None else np.full((len(f.x), 2), np.nan)
     return {"effect": f.candidate.kind, "location": f.candidate.location,
             "parameters": {n: {"value": float(v), "low": _num(lo), "high": _num(hi)}
-                           for n, v, (lo, hi) in zip(f.candidate.names, f.x, iv)},
+                           | ({} if f.noise_sd is None else {"noise_sd": float(sd)})
+                           for n, v, (lo, hi), sd in zip(f.candidate.names, f.x, iv, _or_nan(f.noise_sd, len(f.x)))},
             "delta_bic": row["delta_bic"], "gap_removed": row["gap_removed"],
             "held_out_ratio": row["held_out"], "n_eff": row["n_eff"], "rank": rank, "rss": f.rss,
             "evaluations": f.evaluations, "score": row["gap_removed"],
             "note": f.note,
             "refit": ({} if f.nuisance is None else
                       {n: float(v) for n, v in zip(f.nuisance.names, f.nuisance_x)})}
+
+
+def _or_nan(values: np.ndarray | None, n: int) -> np.ndarray:
+    return np.full(n, np.nan) if values is None else values
 
 
 def _num(v: float) -> float | None:

@@ -207,23 +207,29 @@ class Replayer:
         noise added to every logged driving signal, minus the prediction without it. An FMU replayed open loop
         integrates the noise of its logged inputs, so its outputs wander slowly even when the model is right;
         this is one realisation of that wander."""
+        drivers = self.inputs + [r for ch in self.cut_chains for r in ch.received]
+        noisy = self.with_noise(record, drivers, np.random.default_rng(seed))
+        before = self.cut(record, effects)
+        after = self.cut(noisy, effects)
+        return {s: after[s] - before[s] for s in self.compared}
+
+    def with_noise(self, record: Record, signals: Iterable[str], rng: np.random.Generator) -> Record:
+        """A copy of ``record`` whose ``signals`` carry another realisation of their measurement noise: white,
+        each at its :func:`~.records.noise_level`, drawn from ``rng`` in the order given. Its replays feed the
+        chains the same inputs as the record's (:meth:`chain_input`'s choices are copied)."""
         from fmicpem.diagnosis.records import noise_level
 
-        rng = np.random.default_rng(seed)
-        drivers = self.inputs + [r for ch in self.cut_chains for r in ch.received]
         noisy = copy.copy(record)
         noisy.signals = dict(record.signals)
-        for s in drivers:
+        for s in signals:
             noisy.signals[s] = record.signals[s] + noise_level(record.signals[s], record.dt) * rng.standard_normal(
                 len(record.time))
         noisy.notes = []
         noisy.token = uuid.uuid4().hex
-        before = self.cut(record, effects)
         for key, choice in list(self._drivers.items()):
-            if key[0] == record.token and key[1] == "source":  # the same chain inputs as the record's replays
+            if key[0] == record.token and key[1] == "source":
                 self._drivers[(noisy.token, *key[1:])] = choice
-        after = self.cut(noisy, effects)
-        return {s: after[s] - before[s] for s in self.compared}
+        return noisy
 
     def _touches(self, effects: Effects, group: list[str]) -> bool:
         for e in effects.items:

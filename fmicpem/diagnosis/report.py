@@ -115,22 +115,31 @@ def _gaps(d: Mapping) -> str:
 def _reduction(reduction: Mapping | None) -> str:
     if not reduction:
         return ""
-    rows = [["calibration", _percent(reduction.get("calibration"))]]
-    rows += [[f"validation {f}", _percent(v)] for f, v in (reduction.get("validation") or {}).items()]
-    interval = reduction.get("interval")
-    if interval:
-        rows.append(["confidence interval", f"[{_percent(interval[0])}, {_percent(interval[1])}]"])
-    return _section("Gap reduction", _table(["record", "share of the gap removed"], rows), 3)
+    intervals = reduction.get("interval") or {}
+
+    def row(label: str, value: float | None, pair: Sequence | None) -> list[str]:
+        return [label, _percent(value), _DASH if not pair else f"[{_percent(pair[0])}, {_percent(pair[1])}]"]
+
+    rows = [row("calibration", reduction.get("calibration"), intervals.get("calibration"))]
+    if "held_out_window" in reduction:
+        rows.append(row("held-out window of the calibration record", reduction["held_out_window"],
+                        intervals.get("held_out_window")))
+    rows += [row(f"validation {f}", v, (intervals.get("validation") or {}).get(f))
+             for f, v in (reduction.get("validation") or {}).items()]
+    note = ("<p>95 % intervals: the fitted parameters' spread over measurement noise carried to the reduction on "
+            "the records as measured (bootstrap, docs/diagnosis.md).</p>" if intervals else "")
+    return _section("Gap reduction", _table(["record", "share of the gap removed", "95 % interval"], rows) + note, 3)
 
 
 _CANDIDATE_HEADERS = ["rank", "effect", "location", "fitted parameters [interval]", "score", "ΔBIC",
                       "gap removed", "validation gap removed", "note"]
 
 
-_INTERVALS_CAVEAT = ("<p>Intervals are 95 %. Those of effects fitted by least squares (all but a drift and a "
-                     "signal loss) cover the noise on the compared signals, not what the noise on the measured "
-                     "inputs does to the fit: on the project's synthetic records with 1 % noise the fitted "
-                     "values scatter 1.7 to 6.4 times more (docs/diagnosis.md, Limits).</p>")
+_INTERVALS_CAVEAT = ("<p>Intervals are 95 %. Those of the selected effects fitted by least squares (all but a "
+                     "drift and a signal loss) are the wider of the least-squares interval and the fitted values' "
+                     "spread over new realisations of the measurement noise on every logged channel, the inputs "
+                     "too (a bootstrap; docs/diagnosis.md). The other candidates' least-squares intervals leave "
+                     "out the inputs' noise and are too narrow on noisy records (1.7 to 6.4 times, measured).</p>")
 
 
 def _candidate_rows(candidates: Sequence[Mapping]) -> list[list[str]]:

@@ -1,0 +1,116 @@
+"""The bootstrap over measurement noise (:mod:`fmicpem.diagnosis.bootstrap`): its spread of a fitted
+parameter is checked against the scatter of the estimates over independently generated noisy records (crude
+Monte Carlo), its draws against their seed and the number of workers, and its linearised closed-loop
+predictions against closed-loop runs at the drawn parameters."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from fmicpem.diagnosis import synthetic
+from fmicpem.diagnosis.bootstrap import NoiseBootstrap, draw_predictions, noisy_residual
+from fmicpem.diagnosis.calibrate import Objective, calibrate, effective_size, intervals
+from fmicpem.diagnosis.candidates import library
+from fmicpem.diagnosis.effects import Effect, Effects
+from fmicpem.diagnosis.parallel import Workers
+from fmicpem.diagnosis.records import read_record
+from fmicpem.diagnosis.replay import Replayer, error_scales
+from fmicpem.diagnosis.setup import read_setup
+from fmicpem.fmu import build_all
+from fmicpem.study import load_study
+
+TRUE_K = 1.08  # the oscillators' stiffness mismatch case: Sigma2.k 8 % above nominal
+STIFFNESS = Effects([Effect("parameter", "component:Sigma2", {"k": TRUE_K})])
+DURATION = 20.0  # s; 1 % noise on every channel
+
+
+@pytest.fixture(scope="module")
+def setting(tmp_path_factory):
+    """(replayer, objective-maker); the objective of seed s is the engine's (error scales) on a record of
+    the stiffness case, its excitation fixed and its measurement noise drawn from seed s."""
+    build_all()
+    case = synthetic.case("stiffness_mismatch", "oscillator")
+    study = load_study(case.study)
+    setup = read_setup(study)
+    rep = Replayer(study, setup)
+    folder = tmp_path_factory.mktemp("bootstrap")
+
+    def objective(seed: int) -> Objective:
+        path = synthetic.generate_record(study, STIFFNESS, folder / f"record_{seed}.csv", noise=0.01,
+                                         excitation=case.calibration.excitation(study), seed=seed, duration=DURATION)
+        record = read_record(path, setup.channels, study.settings.dt, inputs=rep.inputs)
+        return Objective(rep, record, error_scales(rep, record))
+
+    return rep, objective
+
+
+@pytest.fixture(scope="module")
+def fitted(setting):
+    rep, objective = setting
+    o = objective(0)
+    (candidate,) = [c for c in library(rep, o.record).candidates
+                    if c.kind == "parameter" and c.location == "component:Sigma2" and list(c.names) == ["k"]]
+    return o, calibrate(candidate, o)
+
+
+def test_the_spread_matches_the_scatter_of_the_fit_over_noise_seeds(setting, fitted):
+    """30 more records, each with its own measurement noise, give 30 estimates of k (one Gauss-Newton step from
+    the truth with the fit's Jacobian: the least-squares estimate to first order). The bootstrap, run on the
+    first record alone, must give their scatter within a factor of 1.6 (its standard error is about 13 % from
+    30 seeds, 10 % from 50 draws). The least-squares interval's standard deviation is a quarter of it (noise on
+    the inputs, correlated through the model, which a lag-1 effective size does not see): the reason for the
+    bootstrap, and what it would give if it left the inputs' noise out."""
+    _, objective = setting
+    o, fit = fitted
+    assert fit.x[0] == pytest.approx(TRUE_K, abs=0.002)
+    spread = NoiseBootstrap(o, [fit], fit.effects, seed=7).run().spread(0)
+    assert spread.shape == (1,)
+    pinv = np.linalg.pinv(fit.jac)
+    estimates = np.array([TRUE_K - (pinv @ objective(seed).residuals(STIFFNESS))[0] for seed in range(1, 31)])
+    scatter = estimates.std(ddof=1)
+    assert abs(estimates.mean() - TRUE_K) < 3 * scatter / np.sqrt(len(estimates))  # no bias to speak of
+    assert 1 / 1.6 < spread[0] / scatter < 1.6, (spread[0], scatter)
+    lengths = [len(o.record.time)] * len(o.replayer.compared)
+    low, high = intervals(fit, len(fit.residual), effective_size(fit.residual, lengths))[0]
+    assert (high - low) / 2 / 1.96 < 0.4 * scatter
+    widened = intervals(fit, len(fit.residual), effective_size(fit.residual, lengths), at_least=spread)[0]
+    assert widened[1] - widened[0] == pytest.approx(2 * 1.96 * spread[0], rel=1e-4)  # z(97.5 %) = 1.95996
+
+
+def test_draws_follow_their_seed_not_the_workers(fitted):
+    o, fit = fitted
+    local = [noisy_residual(o, fit.effects, 7, b) for b in range(3)]
+    with Workers(o, workers=2) as workers:
+        pooled = workers.noise_residuals(fit.effects, 7, 3)
+    assert all(np.array_equal(a, b) for a, b in zip(local, pooled))
+    assert not np.array_equal(local[0], local[1])  # each draw its own noise
+    assert not np.array_equal(local[0], noisy_residual(o, fit.effects, 8, 0))  # and each seed
+
+
+def test_linearised_closed_loop_predictions_match_runs_at_the_drawn_parameters(setting, fitted):
+    """The gap reduction's interval uses the closed loop linearised in the parameters by a secant one spread
+    long; at three draws it must agree with closed-loop runs at the drawn k to 2 % of how far those runs move
+    from the fitted one."""
+    rep, _ = setting
+    o, fit = fitted
+    draws = NoiseBootstrap(o, [fit], fit.effects, seed=7, draws=3).run()
+    after = rep.closed_loop(o.record, fit.effects)
+    for b, linear in enumerate(draw_predictions(rep, o.record, fit.effects, after, draws)):
+        k = fit.x[0] + draws.deviations[0][b, 0]
+        run = rep.closed_loop(o.record, Effects([Effect("parameter", "component:Sigma2", {"k": k})]))
+        for s in rep.compared:
+            moved = np.linalg.norm(run[s] - after[s])
+            assert moved > 0
+            assert np.linalg.norm(linear[s] - run[s]) < 0.02 * moved, (b, s)
+
+
+def test_a_fit_without_a_jacobian_is_not_spread(fitted):
+    o, fit = fitted
+    bare = dataclasses.replace(fit, jac=None)
+    draws = NoiseBootstrap(o, [bare], fit.effects, seed=7).run()
+    assert draws.used == 0 and draws.spread(0) is None
+    with pytest.raises(ValueError, match="at least 2"):
+        NoiseBootstrap(o, [fit], fit.effects, seed=7, draws=1)
