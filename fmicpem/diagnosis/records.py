@@ -21,6 +21,7 @@ import numpy as np
 import pandas as pd
 
 MAX_INPUT_GAP = 10  # samples of an input channel that may be interpolated over
+FLOOR_BANDS = 8  # bands of the upper half of the spectrum whose median mean PSD is the noise floor (_spectrum)
 
 
 class RecordError(ValueError):
@@ -138,7 +139,7 @@ def denoise(values: np.ndarray, dt: float, margin: float = 3.0) -> tuple[np.ndar
     """A logged signal that drives a replay, with its measurement noise removed above its band.
 
     Noise on a driving signal passes through the model (errors in variables) and would favour effects that
-    happen to filter it. The white-noise floor is the mean Welch PSD over the upper half of the spectrum,
+    happen to filter it. The white-noise floor is that of :func:`_spectrum` (the upper half of the spectrum),
     the signal's band is where the PSD exceeds ten times that floor, and a zero-phase 4th-order Butterworth
     low-pass (scipy ``sosfiltfilt``) cuts at ``margin`` times the band's top (attenuation below 2e-4 inside
     the band). Returns the signal and the cut-off [Hz], or the signal unchanged and None when there is no
@@ -162,14 +163,19 @@ def denoise(values: np.ndarray, dt: float, margin: float = 3.0) -> tuple[np.ndar
 
 
 def _spectrum(values: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, float]:
-    """Welch PSD of the finite samples and its white-noise floor: the mean over the upper half of the band (not
-    the median: with few segments averaged, Welch estimates scatter like chi-square with few degrees of
-    freedom, whose median is well below their mean)."""
+    """Welch PSD of the finite samples and its white-noise floor: the median of the mean PSDs of
+    ``FLOOR_BANDS`` equal bands that split the upper half of the spectrum.
+
+    The mean over a band, not the median of its bins: with few segments averaged, Welch estimates scatter like
+    chi-square with few degrees of freedom, whose median is well below their mean. The median over the bands:
+    a broadband signal whose content reaches into the upper half does not raise it. (The mean over the whole
+    upper half put the noise of the Silverbox input, a multisine to 200 of 305 Hz, at 59 % of its RMS.)"""
     from scipy import signal
 
     v = values[np.isfinite(values)]
     f, psd = signal.welch(v, fs=1 / dt, nperseg=min(len(v), 4096))
-    return f, psd, float(np.mean(psd[f > 0.25 / dt]))
+    bands = [b for b in np.array_split(psd[f > 0.25 / dt], FLOOR_BANDS) if len(b)]
+    return f, psd, float(np.median([b.mean() for b in bands]))
 
 
 def noise_level(values: np.ndarray, dt: float) -> float:
