@@ -114,3 +114,32 @@ def test_a_fit_without_a_jacobian_is_not_spread(fitted):
     assert draws.used == 0 and draws.spread(0) is None
     with pytest.raises(ValueError, match="at least 2"):
         NoiseBootstrap(o, [fit], fit.effects, seed=7, draws=1)
+
+
+def test_a_secant_steps_away_from_the_upper_bound_and_a_missing_effect_is_named(fitted):
+    from fmicpem.diagnosis.bootstrap import _moved, _swap
+
+    _, fit = fitted
+    at_top = dataclasses.replace(fit, x=np.array(fit.candidate.upper, dtype=float))
+    moved, step = _moved(at_top, 0, 0.01)
+    assert step == -0.01 and moved.x[0] == pytest.approx(fit.candidate.upper[0] - 0.01)
+    moved, step = _moved(fit, 0, 0.01)
+    assert step == 0.01 and moved.x[0] == pytest.approx(fit.x[0] + 0.01) and fit.x[0] != moved.x[0]
+    other = Effects([Effect("gain", "chain:sensor", {"factor": 1.1})])
+    assert _swap(other + fit.effects, fit.effects, moved.effects).items == [other.items[0], *moved.effects.items]
+    with pytest.raises(ValueError, match="parameter at component:Sigma2 is not among the effects replayed"):
+        _swap(other, fit.effects, moved.effects)
+
+
+def test_no_linearised_interval_through_an_effect_that_is_not_smooth(setting, fitted):
+    """A quantiser's closed loop jumps with its resolution: a secant one spread long through those jumps
+    would overstate the gap reduction's spread (it did: [11 %, 43 %] around a reduction of 54 %), so the
+    linearisation refuses it and says why."""
+    from fmicpem.diagnosis.bootstrap import NoiseDraws
+
+    rep, _ = setting
+    o, fit = fitted
+    rough = dataclasses.replace(fit, candidate=dataclasses.replace(fit.candidate, smooth=False))
+    draws = NoiseDraws([rough], [np.full((3, 1), 1e-4)], 3, 3, 7)
+    with pytest.raises(ValueError, match="not smooth in the parameters of"):
+        list(draw_predictions(rep, o.record, fit.effects, {}, draws))

@@ -105,36 +105,50 @@ class NoiseBootstrap:
 
 
 def _swap(effects: Effects, old: Effects, new: Effects) -> Effects:
-    """``effects`` with the items of ``old`` replaced by those of ``new``, in place."""
+    """``effects`` with the items of ``old`` replaced by those of ``new``, in place (ValueError if one is
+    not there)."""
     items = list(effects.items)
     for o, n in zip(old.items, new.items):
+        if o not in items:
+            raise ValueError(f"{o.kind} at {o.location} is not among the effects replayed")
         items[items.index(o)] = n
     return Effects(items)
 
 
-def _moved(fit: Fit, column: int, step: float) -> Fit:
-    """``fit`` with its parameter ``column`` (its nuisance ones after its own) moved by ``step``."""
-    k = len(fit.x)
-    if column < k:
-        x = fit.x.copy()
-        x[column] += step
-        return dataclasses.replace(fit, x=x)
-    nx = fit.nuisance_x.copy()
-    nx[column - k] += step
-    return dataclasses.replace(fit, nuisance_x=nx)
+def _moved(fit: Fit, column: int, step: float) -> tuple[Fit, float]:
+    """``fit`` with its parameter ``column`` (its nuisance ones after its own) moved by ``step``, or by
+    ``-step`` where that would pass its upper bound, and the step taken."""
+    own = column < len(fit.x)
+    index = column if own else column - len(fit.x)
+    values = (fit.x if own else fit.nuisance_x).copy()
+    if values[index] + step > (fit.candidate if own else fit.nuisance).upper[index]:
+        step = -step
+    values[index] += step
+    return dataclasses.replace(fit, **{"x" if own else "nuisance_x": values}), step
 
 
 def draw_predictions(replayer: Replayer, record: Record, effects: Effects, after: Prediction,
                      draws: NoiseDraws) -> Iterator[Prediction]:
     """The closed-loop prediction of ``record`` at each draw's parameters, linearised around ``after`` (the
     replay with ``effects``, which hold the selected fits' effects as fitted) by secants one spread long.
-    Nothing when no selected effect has draws."""
+    Nothing when no selected effect has draws; ValueError when a secant's run does not run through or an
+    effect with draws is not smooth in its parameters (a quantiser's resolution, a saturation's limit, a
+    zero-order hold's period: a secant through its jumps would overstate the spread)."""
+    rough = [f.candidate.label for i, f in enumerate(draws.fits)
+             if draws.spread(i) is not None and not f.candidate.smooth]
+    if rough:
+        raise ValueError(f"the closed loop is not smooth in the parameters of {', '.join(rough)}, so it cannot be "
+                         "linearised in them (an interval would take a closed-loop run per draw)")
     secants: list[tuple[int, int, Prediction]] = []
     for i, fit in enumerate(draws.fits):
         spread = draws.spread(i)
         for j, step in enumerate(spread if spread is not None else []):
             if step > 0:
-                moved = replayer.closed_loop(record, _swap(effects, fit.effects, _moved(fit, j, step).effects))
+                moved_fit, step = _moved(fit, j, step)
+                moved = replayer.closed_loop(record, _swap(effects, fit.effects, moved_fit.effects))
+                if not all(np.isfinite(moved[s]).all() for s in replayer.compared):
+                    raise ValueError(f"the closed loop with {fit.candidate.label} moved by {step:.3g} in its "
+                                     f"parameter {j} does not run through")
                 secants.append((i, j, {s: (moved[s] - after[s]) / step for s in replayer.compared}))
     if not secants:
         return

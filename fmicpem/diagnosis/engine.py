@@ -238,6 +238,7 @@ class Diagnosis:
             self.progress("carrying the parameters' spread to the gap reductions")
             started_reduction = time.perf_counter()
             summary["gap_reduction"]["interval"] = self._reduction_intervals(noise, realised, predictions, held_mask)
+            summary["notes"] = [n for r in [record, *self.validation] for n in r.notes]  # with any it added
             bootstrap_s += time.perf_counter() - started_reduction
         summary["bootstrap"] = None if noise is None else {"draws": noise.draws, "used": noise.used,
                                                            "seed": noise.seed, "stream": STREAM}
@@ -290,9 +291,14 @@ class Diagnosis:
                 masks["held_out_window"] = held_mask
             before = {k: _total(_gaps(r, predictions[(r.key, "before")], rep.compared, m)) for k, m in masks.items()}
             values: dict[str, list[float]] = {k: [] for k in masks}
-            for p in draw_predictions(rep, r, realised[r.key], predictions[(r.key, "after")], noise):
-                for k, m in masks.items():
-                    values[k].append(1 - _total(_gaps(r, p, rep.compared, m)) / before[k])
+            try:
+                for p in draw_predictions(rep, r, realised[r.key], predictions[(r.key, "after")], noise):
+                    for k, m in masks.items():
+                        values[k].append(1 - _total(_gaps(r, p, rep.compared, m)) / before[k])
+            except ValueError as error:  # the reduction itself stands; only its interval is missing
+                values = {k: [] for k in masks}
+                r.notes.append(f"no interval on the gap reduction of {r.name}: {error}")
+                self.progress(r.notes[-1])
             for k, v in values.items():
                 bounds = [float(np.percentile(v, 2.5)), float(np.percentile(v, 97.5))] if v else None
                 (out if r is self.record else out["validation"])[k] = bounds
