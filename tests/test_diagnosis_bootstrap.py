@@ -143,3 +143,24 @@ def test_no_linearised_interval_through_an_effect_that_is_not_smooth(setting, fi
     draws = NoiseDraws([rough], [np.full((3, 1), 1e-4)], 3, 3, 7)
     with pytest.raises(ValueError, match="not smooth in the parameters of"):
         list(draw_predictions(rep, o.record, fit.effects, {}, draws))
+
+
+def test_the_draws_spread_at_least_as_the_reported_interval(fitted):
+    """Where a least-squares standard deviation is wider than the bootstrap's spread (a residual that is the
+    model's error more than the noise: Silverbox's k3), the reported interval is the least-squares one, and
+    the draws behind the gap reduction's interval are scaled up to it column by column; their correlation
+    stays. NaN (an undetermined parameter) and a spread already wider leave a column alone."""
+    from fmicpem.diagnosis.bootstrap import NoiseDraws
+
+    _, fit = fitted
+    rng = np.random.default_rng(3)
+    base = rng.normal(size=(40, 3)) @ np.array([[1.0, 0.5, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    draws = NoiseDraws([fit], [base * [1e-3, 2e-3, 5e-3]], 40, 40, 7)
+    before = draws.spread(0)
+    draws.at_least(0, np.array([4e-3, 1e-3, np.nan]))
+    after = draws.spread(0)
+    assert after == pytest.approx([4e-3, before[1], before[2]], rel=1e-12)
+    assert np.corrcoef(draws.deviations[0].T) == pytest.approx(np.corrcoef(base.T), abs=1e-12)
+    zero = NoiseDraws([fit], [np.zeros((5, 1))], 5, 5, 7)
+    zero.at_least(0, np.array([1.0]))
+    assert np.all(zero.deviations[0] == 0)

@@ -19,8 +19,12 @@ the least-squares one. Drifts and signal losses keep their own intervals (:mod:`
 
 The gap reduction's interval (:func:`draw_predictions`): the closed-loop replay with the selected effects is
 linearised in each parameter by a secant one spread long; each draw's prediction is that linearisation at
-the draw's parameters; the 2.5 and 97.5 % points of the reductions over the draws are reported. It carries
-the parameters' uncertainty to the reduction on the records as measured, not the records' own noise.
+the draw's parameters (each parameter's deviations scaled up to its least-squares standard deviation where
+that is the wider, :meth:`NoiseDraws.at_least`, so that they spread as its reported interval does); the 2.5
+and 97.5 % points of the reductions over the draws are reported. It carries
+the parameters' uncertainty to the reduction on the records as measured, not the records' own noise. It is
+refused for an effect whose closed loop jumps with its parameter (``Candidate.smooth`` False: quantisation,
+saturation, zero-order hold).
 
 Draw ``b`` uses ``numpy.random.default_rng([seed, STREAM, b])`` (``seed``: the study's), so the numbers do
 not depend on the number of workers.
@@ -72,6 +76,15 @@ class NoiseDraws:
         """Root mean square deviation of each column of ``fits[i]`` (None for a random effect)."""
         d = self.deviations[i]
         return None if d is None or not len(d) else np.sqrt(np.mean(d ** 2, axis=0))
+
+    def at_least(self, i: int, sd: np.ndarray) -> None:
+        """Scale the deviations of ``fits[i]``, column by column, so that each one's spread is at least
+        ``sd`` (the least-squares standard deviations, where they are the wider: the reported interval's);
+        NaN in ``sd`` or a zero spread leaves a column as it is."""
+        spread = self.spread(i)
+        if spread is not None:
+            ratio = np.divide(sd, spread, out=np.ones_like(spread), where=spread > 0)
+            self.deviations[i] = self.deviations[i] * np.fmax(ratio, 1.0)
 
 
 class NoiseBootstrap:

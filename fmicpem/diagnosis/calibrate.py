@@ -290,22 +290,27 @@ def delta_bic(rss: float, rss_reference: float, k: int, n_eff: float) -> float:
     return float(n_eff * np.log(max(rss, 1e-300) / max(rss_reference, 1e-300)) + k * np.log(n_eff))
 
 
+def standard_deviations(fit: Fit, n: int, n_eff: float) -> np.ndarray:
+    """Gauss-Newton standard deviations of all the columns of ``fit.jac`` (the candidate's parameters, then any
+    jointly fitted nuisance ones), inflated by n / n_eff; NaN where the Jacobian does not determine them."""
+    columns = 0 if fit.jac is None else fit.jac.shape[1]
+    if fit.jac is None or n <= columns:
+        return np.full(max(columns, len(fit.x)), np.nan)
+    s2 = fit.rss / (n - columns) * n / max(n_eff, 1.0)
+    try:
+        cov = s2 * np.linalg.inv(fit.jac.T @ fit.jac)
+    except np.linalg.LinAlgError:
+        return np.full(columns, np.nan)
+    return np.sqrt(np.clip(np.diag(cov), 0, None))
+
+
 def intervals(fit: Fit, n: int, n_eff: float, level: float = 0.95, at_least: np.ndarray | None = None) -> np.ndarray:
-    """``(k, 2)`` lower/upper bounds of the parameters (Gauss-Newton, inflated by n / n_eff; clipped to the
-    bounds); NaN where the Jacobian does not determine a parameter. ``at_least``: standard deviations of the
+    """``(k, 2)`` lower/upper bounds of the parameters (:func:`standard_deviations`; clipped to the bounds);
+    NaN where the Jacobian does not determine a parameter. ``at_least``: standard deviations of the
     parameters from elsewhere (:mod:`.bootstrap`); the interval is then the wider of the two."""
     from scipy.stats import norm
 
-    k = len(fit.x)
-    if fit.jac is None or n <= fit.jac.shape[1]:
-        return np.full((k, 2), np.nan)
-    s2 = fit.rss / (n - fit.jac.shape[1]) * n / max(n_eff, 1.0)
-    jtj = fit.jac.T @ fit.jac  # columns: the candidate's parameters, then any jointly fitted nuisance ones
-    try:
-        cov = s2 * np.linalg.inv(jtj)
-    except np.linalg.LinAlgError:
-        return np.full((k, 2), np.nan)
-    sd = np.sqrt(np.clip(np.diag(cov)[:k], 0, None))
+    sd = standard_deviations(fit, n, n_eff)[:len(fit.x)]
     if at_least is not None:
         sd = np.maximum(sd, at_least)
     z = norm.ppf(0.5 + level / 2)

@@ -52,7 +52,8 @@ from pathlib import Path
 import numpy as np
 
 from fmicpem.diagnosis.bootstrap import DRAWS, STREAM, NoiseBootstrap, NoiseDraws, bootstrapped, draw_predictions
-from fmicpem.diagnosis.calibrate import Fit, Objective, calibrate, delta_bic, effective_size, intervals
+from fmicpem.diagnosis.calibrate import (Fit, Objective, calibrate, delta_bic, effective_size, intervals,
+                                        standard_deviations)
 from fmicpem.diagnosis.candidates import Library, library, places
 from fmicpem.diagnosis.effects import Effects
 from fmicpem.diagnosis.events import LossProcess, drift_fits, signal_loss_fits
@@ -267,7 +268,8 @@ class Diagnosis:
     def _noise_bootstrap(self, workers: Workers, objective: Objective, selected: list[Fit], rows: list[dict],
                          fixed: Effects) -> NoiseDraws:
         """The selected least-squares effects' spread over measurement noise (:mod:`.bootstrap`, its draws on
-        ``workers``); their intervals are widened to it where it is larger. ``rows``: their candidate rows."""
+        ``workers``); their intervals, and the draws' deviations, are widened to it where it is larger. ``rows``:
+        their candidate rows."""
         self.progress(f"bootstrap: {DRAWS} cut replays with new measurement noise")
         noise = NoiseBootstrap(objective, selected, fixed, self.study.settings.seed, DRAWS,
                                workers.noise_residuals).run()
@@ -277,6 +279,7 @@ class Diagnosis:
             if spread is not None:
                 f.noise_sd = spread[:len(f.x)]
                 f.interval = intervals(f, len(f.residual), n_eff[id(f)], at_least=f.noise_sd)
+                noise.at_least(i, standard_deviations(f, len(f.residual), n_eff[id(f)]))
         return noise
 
     def _reduction_intervals(self, noise: NoiseDraws, realised: dict[str, Effects], predictions: dict,
