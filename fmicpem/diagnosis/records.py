@@ -145,8 +145,6 @@ def denoise(values: np.ndarray, dt: float, margin: float = 3.0) -> tuple[np.ndar
     the band). Returns the signal and the cut-off [Hz], or the signal unchanged and None when there is no
     noise floor (a noise-free record) or the band reaches 80 % of the Nyquist frequency.
     """
-    from scipy import signal
-
     nyquist = 0.5 / dt
     if len(values) < 64 or not np.all(np.isfinite(values)):
         return values, None
@@ -157,9 +155,22 @@ def denoise(values: np.ndarray, dt: float, margin: float = 3.0) -> tuple[np.ndar
     cutoff = margin * f[above[-1]] if len(above) else 0.8 * nyquist
     if cutoff >= 0.8 * nyquist:
         return values, None
+    return lowpass(values, dt, float(cutoff)), float(cutoff)
+
+
+def lowpass_edge(dt: float, cutoff: float) -> int:
+    """Samples at each end of a record that :func:`lowpass` at ``cutoff`` Hz pads with: ten periods of the
+    cut-off, where the filtered signal still shows the padding."""
+    return int(10 / (cutoff * dt))
+
+
+def lowpass(values: np.ndarray, dt: float, cutoff: float) -> np.ndarray:
+    """``values`` (sampled every ``dt`` s) through :func:`denoise`'s filter: a zero-phase 4th-order Butterworth
+    low-pass at ``cutoff`` Hz (scipy ``sosfiltfilt``, padded by :func:`lowpass_edge` samples)."""
+    from scipy import signal
+
     sos = signal.butter(4, cutoff, fs=1 / dt, output="sos")
-    pad = min(len(values) - 1, int(10 / (cutoff * dt)))  # ten periods of the cut-off: no edge transient
-    return signal.sosfiltfilt(sos, values, padlen=pad), float(cutoff)
+    return signal.sosfiltfilt(sos, values, padlen=min(len(values) - 1, lowpass_edge(dt, cutoff)))
 
 
 def _spectrum(values: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, float]:
