@@ -53,7 +53,8 @@ def main() -> None:
     args = parser.parse_args()
     warnings.simplefilter("ignore")
     build_all()
-    print("| case | true | cut-off [Hz] | fitted, compared in the driver's band | fitted, compared with the whole log |")
+    print("| case | true | cut-off [Hz] | fitted, compared in the driver's band | fitted, compared with the whole "
+          "log |")
     print("|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as folder:
         for name in args.case:

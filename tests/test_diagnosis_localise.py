@@ -237,7 +237,8 @@ def diagnosis_dict(t: np.ndarray, measured: dict, simulated: dict) -> dict:
         "ambiguous": [{"candidates": ["delay @ chain:actuator", "first_order @ chain:actuator"],
                        "reason": "narrowband excitation"}],
         "gap_after": {"calibration": gaps, "validation": {"run2.csv": gaps}},
-        "gap_reduction": {"calibration": 0.93, "validation": {"run2.csv": 0.9}, "interval": {"calibration": [0.88, 0.95], "validation": {"run2.csv": [0.85, 0.92]}}},
+        "gap_reduction": {"calibration": 0.93, "validation": {"run2.csv": 0.9},
+                          "interval": {"calibration": [0.88, 0.95], "validation": {"run2.csv": [0.85, 0.92]}}},
         "timings": {"total_s": 12.5, "calibration_s": 10.0},
     }
 
