@@ -69,7 +69,7 @@ class Replayer:
         self.groups = self._groups(cut)
         self._drivers: dict[tuple, np.ndarray | bool] = {}  # denoised drivers and chain-input choices, per record
         self._cutoffs: dict[tuple, float | None] = {}  # the drivers' cut-offs [Hz] (None: not filtered)
-        self._above: dict[tuple, np.ndarray] = {}  # a chain's received log above its driver's cut-off
+        self._above: dict[tuple, np.ndarray | None] = {}  # a chain's received log above its driver's cut-off
 
     # ----- structure -----
     def _is_input(self, signal: str) -> bool:

@@ -126,8 +126,9 @@ def _reduction(reduction: Mapping | None) -> str:
                         intervals.get("held_out_window")))
     rows += [row(f"validation {f}", v, (intervals.get("validation") or {}).get(f))
              for f, v in (reduction.get("validation") or {}).items()]
-    note = ("<p>95 % intervals: the fitted parameters' spread over measurement noise carried to the reduction on "
-            "the records as measured (bootstrap, docs/diagnosis.md).</p>" if intervals else "")
+    note = ("<p>95 % intervals: the uncertainty of the fitted parameters (as wide as their intervals: the "
+            "wider of the least-squares one and their spread over measurement noise) carried to the reduction "
+            "on the records as measured (bootstrap, docs/diagnosis.md).</p>" if intervals else "")
     return _section("Gap reduction", _table(["record", "share of the gap removed", "95 % interval"], rows) + note, 3)
 
 
