@@ -1,4 +1,4 @@
-"""Does feeding a chain a low-passed log bias its fit, and does comparing it in that log's band remove the bias?
+"""Does feeding a chain a low-passed log bias its fit?
 
 Run: ``python benchmarks/driver_band.py [--case actuator_second_order actuator_delay] [--cutoff 3.81 8]``
 (about 2 minutes on one core).
@@ -7,9 +7,8 @@ On active truncation at 1 % noise the actuator chain is fed the denoised command
 3.8 Hz; :meth:`fmicpem.diagnosis.replay.Replayer.chain_input`). This script isolates the filter from the
 noise: for each case (:data:`fmicpem.diagnosis.synthetic.CASES`) it writes the noise-free calibration record,
 feeds the actuator chain the logged command low-passed at each ``--cutoff`` (:func:`~fmicpem.diagnosis.records.
-lowpass`, the denoising filter), and calibrates the true effect's candidate alone, twice: with the chain
-compared in the driver's band, as the diagnosis does, and with the whole log, as it did until session 19.
-It prints the fitted values against the true ones.
+lowpass`, the denoising filter), and calibrates the true effect's candidate alone, its prediction compared
+with the whole log as the diagnosis does. It prints the fitted values against the true ones.
 """
 
 from __future__ import annotations
@@ -30,7 +29,7 @@ from fmicpem.study import load_study
 CHAIN = "actuator"
 
 
-def fitted(case: synthetic.SyntheticCase, path: str, cutoff: float, in_band: bool) -> list[float]:
+def fitted(case: synthetic.SyntheticCase, path: str, cutoff: float) -> list[float]:
     """The true candidate calibrated alone with the chain fed its sent logs low-passed at ``cutoff`` Hz."""
     study = load_study(case.study)
     setup = read_setup(study)
@@ -39,7 +38,6 @@ def fitted(case: synthetic.SyntheticCase, path: str, cutoff: float, in_band: boo
     for sent in replayer.chain_of(CHAIN).sent:  # as chain_input decides for a replay that wanders
         replayer._drivers[(record.token, "source", sent)] = True
         replayer._drivers[(record.token, sent)] = lowpass(record.signals[sent], record.dt, cutoff)
-        replayer._cutoffs[(record.token, sent)] = cutoff if in_band else None
     (effect,) = case.effects.items
     (candidate,) = [c for c in library(replayer, record).candidates
                     if c.kind == effect.kind and c.location == f"chain:{CHAIN}"]
@@ -53,9 +51,8 @@ def main() -> None:
     args = parser.parse_args()
     warnings.simplefilter("ignore")
     build_all()
-    print("| case | true | cut-off [Hz] | fitted, compared in the driver's band | fitted, compared with the whole "
-          "log |")
-    print("|---|---|---|---|---|")
+    print("| case | true | cut-off [Hz] | fitted |")
+    print("|---|---|---|---|")
     with tempfile.TemporaryDirectory() as folder:
         for name in args.case:
             case = synthetic.case(name, "active_truncation")
@@ -64,9 +61,9 @@ def main() -> None:
             path = str(synthetic.generate_record(study, case.effects, f"{folder}/{name}.csv", noise=0.0,
                                                  excitation=case.calibration.excitation(study), duration=case.duration))
             for cutoff in args.cutoff:
-                band, whole = (fitted(case, path, cutoff, b) for b in (True, False))
+                fit = fitted(case, path, cutoff)
                 print(f"| {name} | {', '.join(f'{v:g}' for v in effect.params.values())} | {cutoff:g} | "
-                      f"{', '.join(f'{v:.6g}' for v in band)} | {', '.join(f'{v:.6g}' for v in whole)} |", flush=True)
+                      f"{', '.join(f'{v:.6g}' for v in fit)} |", flush=True)
 
 
 if __name__ == "__main__":

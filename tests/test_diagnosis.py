@@ -14,7 +14,7 @@ import pytest
 
 from fmicpem.diagnosis.calibrate import Objective, calibrate
 from fmicpem.diagnosis.candidates import artefact_candidates
-from fmicpem.diagnosis.effects import Effect, Effects, apply_chain
+from fmicpem.diagnosis.effects import Effect, Effects
 from fmicpem.diagnosis.engine import Diagnosis
 from fmicpem.diagnosis.parallel import Workers
 from fmicpem.diagnosis.records import RecordError, denoise, read_record
@@ -111,34 +111,6 @@ def test_cut_replay_localises_a_withheld_actuator_delay(study, tmp_path):
     assert all(rms(cut, s) < 1e-9 for s in rep.compared if s != "Sigma2.v_left")
     fixed = rep.cut(rec, Effects([DELAY]), cut)
     assert all(rms(fixed, s) < 1e-9 for s in rep.compared)
-
-
-def test_a_chain_fed_by_a_denoised_log_is_compared_in_that_logs_band(study, tmp_path):
-    """A chain fed by a denoised log (zero-phase low-pass) gets a command without the content the real
-    actuator saw above the cut-off. The replay must compare it with its log in that band: for a linear
-    chain, low-pass(H u) = H low-pass(u), so with the true lag the residual is zero to rounding (the filter's
-    padding at either end left out), and calibration recovers the lag. Compared with the whole log the same
-    replay misses by far more (on active truncation at 1 % noise that biased a second-order fit by -2.2 %)."""
-    from fmicpem.diagnosis.records import lowpass
-
-    lag = Effects([Effect("first_order", "chain:actuator", {"time_constant": 0.08})])
-    path = make_record(study, lag, tmp_path / "lag.csv", seed=2)
-    setup = read_setup(study)
-    rep = Replayer(study, setup)
-    rec = read_record(path, setup.channels, study.settings.dt, inputs=rep.inputs)
-    cutoff, sent, received = 1.5, "Sigma1.v", "Sigma2.v_left"  # Hz: inside the 0.05-3 Hz multisine
-    rep._drivers[(rec.token, "source", sent)] = True  # as chain_input decides for a replay that wanders
-    rep._drivers[(rec.token, sent)] = lowpass(rec.signals[sent], rec.dt, cutoff)
-    rep._cutoffs[(rec.token, sent)] = cutoff
-    sc = scales(rec, rep.compared)
-    in_band = residuals(rec, rep.cut(rec, lag), [received], sc)
-    whole = rec.signals[received] - apply_chain(list(lag.apply(rep.nominal).chain("actuator").artefacts),
-                                                rep._drivers[(rec.token, sent)][:, None], rec.dt, 0, "actuator")[:, 0]
-    assert np.sqrt(np.mean(in_band ** 2)) < 1e-9  # residuals() divides by the signal's scale
-    assert np.sqrt(np.mean(whole ** 2)) / sc[received] > 1e-4  # measured: 2.8e-4
-    (candidate,) = artefact_candidates("first_order", "chain:actuator", 1.0, 1.0, rec.dt, 0.2)
-    fit = calibrate(candidate, Objective(rep, rec, sc))
-    assert fit.x[0] == pytest.approx(0.08, rel=1e-5)
 
 
 def test_evaluations_on_top_of_fixed_effects_reuse_their_replay_and_give_the_same_numbers(study, tmp_path,

@@ -158,19 +158,14 @@ def denoise(values: np.ndarray, dt: float, margin: float = 3.0) -> tuple[np.ndar
     return lowpass(values, dt, float(cutoff)), float(cutoff)
 
 
-def lowpass_edge(dt: float, cutoff: float) -> int:
-    """Samples at each end of a record that :func:`lowpass` at ``cutoff`` Hz pads with: ten periods of the
-    cut-off, where the filtered signal still shows the padding."""
-    return int(10 / (cutoff * dt))
-
-
 def lowpass(values: np.ndarray, dt: float, cutoff: float) -> np.ndarray:
     """``values`` (sampled every ``dt`` s) through :func:`denoise`'s filter: a zero-phase 4th-order Butterworth
-    low-pass at ``cutoff`` Hz (scipy ``sosfiltfilt``, padded by :func:`lowpass_edge` samples)."""
+    low-pass at ``cutoff`` Hz (scipy ``sosfiltfilt``, padded by ten periods of the cut-off)."""
     from scipy import signal
 
     sos = signal.butter(4, cutoff, fs=1 / dt, output="sos")
-    return signal.sosfiltfilt(sos, values, padlen=min(len(values) - 1, lowpass_edge(dt, cutoff)))
+    pad = min(len(values) - 1, int(10 / (cutoff * dt)))  # ten periods of the cut-off: no edge transient
+    return signal.sosfiltfilt(sos, values, padlen=pad)
 
 
 def _spectrum(values: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, float]:

@@ -29,7 +29,7 @@ from collections.abc import Iterable
 import numpy as np
 
 from fmicpem.diagnosis.effects import Effects, apply_chain
-from fmicpem.diagnosis.records import Record, denoise, lowpass, lowpass_edge
+from fmicpem.diagnosis.records import Record, denoise
 from fmicpem.diagnosis.setup import DiagnosisSetup
 from fmicpem.fmu.instance import read_description
 from fmicpem.master import CoSimulation, MasterSettings
@@ -68,8 +68,6 @@ class Replayer:
         self.cut_connections = cut
         self.groups = self._groups(cut)
         self._drivers: dict[tuple, np.ndarray | bool] = {}  # denoised drivers and chain-input choices, per record
-        self._cutoffs: dict[tuple, float | None] = {}  # the drivers' cut-offs [Hz] (None: not filtered)
-        self._above: dict[tuple, np.ndarray | None] = {}  # a chain's received log above its driver's cut-off
 
     # ----- structure -----
     def _is_input(self, signal: str) -> bool:
@@ -132,30 +130,8 @@ class Replayer:
             if cutoff is not None:
                 record.notes.append(f"{record.columns.get(signal, signal)} drives the model: its measurement "
                                     f"noise is filtered out above {cutoff:.3g} Hz (zero-phase)")
-            self._drivers[key], self._cutoffs[key] = values, cutoff
+            self._drivers[key] = values
         return self._drivers[key]
-
-    def _in_band(self, record: Record, sent: str, received: str, values: np.ndarray) -> np.ndarray:
-        """A chain's prediction ``values`` of its ``received`` signal, compared in the band of the denoised log
-        that fed its ``sent`` one: plus the received log's content above that log's cut-off, and the log
-        itself within :func:`~.records.lowpass_edge` of either end. The residual is then the log in the
-        driver's band minus the prediction, zero where the filter's padding shows. The filter cut content of
-        the command the real chain saw; against the whole log that biased the chain's fit (a second-order
-        actuator's frequency by -2.2 %, a delay by +0.7 %, on active truncation at 1 % noise;
-        docs/diagnosis.md). Unchanged when the chain was fed otherwise or ``received`` is not logged."""
-        cutoff = self._cutoffs.get((record.token, sent))
-        log = record.signals.get(received)
-        if not self._drivers.get((record.token, "source", sent)) or cutoff is None or log is None:
-            return values
-        key = (record.token, sent, received)
-        if key not in self._above:
-            self._above[key] = log - lowpass(log, record.dt, cutoff) if np.isfinite(log).all() else None
-        if self._above[key] is None:
-            return values
-        out = values + self._above[key]
-        edge = min(lowpass_edge(record.dt, cutoff), len(out) // 2)
-        out[:edge], out[len(out) - edge:] = log[:edge], log[len(out) - edge:]
-        return out
 
     def _settings(self, record: Record, order: list[str] | None, record_signals: Iterable[str]) -> MasterSettings:
         s = self.study.settings
@@ -315,9 +291,7 @@ class Replayer:
         if not np.isfinite(sent).all():
             return {r: np.full(len(record.time), np.nan) for r in chain.received}
         out = apply_chain(list(specs), sent, record.dt, self.study.settings.seed, chain.name) if specs else sent
-        if len(chain.sent) != len(chain.received):
-            return {r: out[:, i] for i, r in enumerate(chain.received)}
-        return {r: self._in_band(record, s, r, out[:, i]) for i, (s, r) in enumerate(zip(chain.sent, chain.received))}
+        return {r: out[:, i] for i, r in enumerate(chain.received)}
 
     def _outputs(self, record: Record, prediction: Prediction, effects: Effects) -> Prediction:
         for signal in self.compared:
