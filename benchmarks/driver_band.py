@@ -1,7 +1,7 @@
 """Does feeding a chain a low-passed log bias its fit?
 
 Run: ``python benchmarks/driver_band.py [--case actuator_second_order actuator_delay] [--cutoff 3.81 8]``
-(about 2 minutes on one core).
+(about 15 s on one core).
 
 On active truncation at 1 % noise the actuator chain is fed the denoised command log (its cut-off about
 3.8 Hz; :meth:`fmicpem.diagnosis.replay.Replayer.chain_input`). This script isolates the filter from the

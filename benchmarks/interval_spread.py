@@ -1,7 +1,7 @@
 """Are a calibrated candidate's intervals as wide as its scatter over noise realisations?
 
 Run: ``python benchmarks/interval_spread.py [--case sensor_gain damping_mismatch stiffness_mismatch]
-[--seeds 10]`` (about 5 minutes for the three cases on one core).
+[--seeds 10]`` (about 7 minutes for the three cases on one core; 815 s with ``--seeds 20``).
 
 For each oscillator case of the suite (:data:`fmicpem.diagnosis.synthetic.CASES`), this script generates
 calibration records with ``--seeds`` measurement-noise seeds (1 % noise). On each it calibrates the true

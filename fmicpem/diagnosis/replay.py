@@ -208,8 +208,8 @@ class Replayer:
         integrates the noise of its logged inputs, so its outputs wander slowly even when the model is right;
         this is one realisation of that wander."""
         drivers = self.inputs + [r for ch in self.cut_chains for r in ch.received]
+        before = self.cut(record, effects)  # first: it makes the chain-input choices that the copy takes over
         noisy = self.with_noise(record, drivers, np.random.default_rng(seed))
-        before = self.cut(record, effects)
         after = self.cut(noisy, effects)
         return {s: after[s] - before[s] for s in self.compared}
 
