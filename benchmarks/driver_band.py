@@ -49,6 +49,13 @@ def main() -> None:
     parser.add_argument("--case", nargs="+", default=["actuator_second_order", "actuator_delay"])
     parser.add_argument("--cutoff", nargs="+", type=float, default=[3.81, 8.0], help="Hz")
     args = parser.parse_args()
+    for name in args.case:
+        try:
+            items = synthetic.case(name, "active_truncation").effects.items
+        except KeyError as error:
+            parser.error(str(error).strip('"'))
+        if len(items) != 1 or items[0].location != f"chain:{CHAIN}":
+            parser.error(f"--case {name}: not a single effect on chain:{CHAIN}")
     warnings.simplefilter("ignore")
     build_all()
     print("| case | true | cut-off [Hz] | fitted |")
