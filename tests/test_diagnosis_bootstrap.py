@@ -1,5 +1,5 @@
-"""The bootstrap over measurement noise (:mod:`fmicpem.diagnosis.bootstrap`): its spread of a fitted
-parameter is checked against the scatter of the estimates over independently generated noisy records (crude
+"""The parametric bootstrap (:mod:`fmicpem.diagnosis.bootstrap`): its spread and bias of a fitted parameter
+are checked against the scatter and mean of the estimates over independently generated noisy records (crude
 Monte Carlo), its draws against their seed and the number of workers, and its linearised closed-loop
 predictions against closed-loop runs at the drawn parameters."""
 
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from fmicpem.diagnosis import synthetic
-from fmicpem.diagnosis.bootstrap import NoiseBootstrap, draw_predictions, noisy_residual
+from fmicpem.diagnosis.bootstrap import NoiseBootstrap, NoiseDraws, draw_predictions, simulate, simulated_residual
 from fmicpem.diagnosis.calibrate import Objective, calibrate, effective_size, intervals
 from fmicpem.diagnosis.candidates import library
 from fmicpem.diagnosis.effects import Effect, Effects
@@ -62,12 +62,15 @@ def test_the_spread_matches_the_scatter_of_the_fit_over_noise_seeds(setting, fit
     first record alone, must give their scatter within a factor of 1.6 (its standard error is about 13 % from
     30 seeds, 10 % from 50 draws). The least-squares interval's standard deviation is a quarter of it (noise on
     the inputs, correlated through the model, which a lag-1 effective size does not see): the reason for the
-    bootstrap, and what it would give if it left the inputs' noise out."""
+    bootstrap, and what it would give if it left the inputs' noise out. The estimates have no bias to speak of,
+    and the bootstrap's bias must be as small (within three of its standard errors, spread / sqrt(50))."""
     _, objective = setting
     o, fit = fitted
     assert fit.x[0] == pytest.approx(TRUE_K, abs=0.002)
-    spread = NoiseBootstrap(o, [fit], fit.effects, seed=7).run().spread(0)
-    assert spread.shape == (1,)
+    draws = NoiseBootstrap(o, [fit], fit.effects, seed=7).run()
+    spread = draws.spread(0)
+    assert spread.shape == (1,) and draws.used == 50
+    assert abs(draws.bias[0][0]) < 3 * spread[0] / np.sqrt(draws.used), (draws.bias[0], spread)
     pinv = np.linalg.pinv(fit.jac)
     estimates = np.array([TRUE_K - (pinv @ objective(seed).residuals(STIFFNESS))[0] for seed in range(1, 31)])
     scatter = estimates.std(ddof=1)
@@ -82,12 +85,30 @@ def test_the_spread_matches_the_scatter_of_the_fit_over_noise_seeds(setting, fit
 
 def test_draws_follow_their_seed_not_the_workers(fitted):
     o, fit = fitted
-    local = [noisy_residual(o, fit.effects, 7, b) for b in range(3)]
+    simulated = simulate(o.replayer, o.record, fit.effects)
+    local = [simulated_residual(o, fit.effects, simulated, 7, b) for b in range(3)]
     with Workers(o, workers=2) as workers:
-        pooled = workers.noise_residuals(fit.effects, 7, 3)
+        pooled = workers.simulated_residuals(fit.effects, simulated, 7, 3)
     assert all(np.array_equal(a, b) for a, b in zip(local, pooled))
     assert not np.array_equal(local[0], local[1])  # each draw its own noise
-    assert not np.array_equal(local[0], noisy_residual(o, fit.effects, 8, 0))  # and each seed
+    assert not np.array_equal(local[0], simulated_residual(o, fit.effects, simulated, 8, 0))  # and each seed
+
+
+def test_the_simulated_record_is_the_fitted_models_own(fitted):
+    """Without noise, the cut replay of the record the closed loop makes with the fitted effects reproduces
+    it: the residual is nil to rounding (1e-9 of the signals' scale), so a draw's residual is its noise and
+    the pipeline's own error. Missing samples stay missing."""
+    o, fit = fitted
+    simulated = simulate(o.replayer, o.record, fit.effects)
+    assert set(simulated.signals) == set(o.record.signals)
+    assert all(level > 0 for level in simulated.levels.values())
+    quiet = dataclasses.replace(simulated, levels={s: 0.0 for s in simulated.levels})
+    assert np.max(np.abs(simulated_residual(o, fit.effects, quiet, 7, 0))) < 1e-9
+    measured = o.record.signals[o.replayer.compared[0]]
+    gappy = dataclasses.replace(o.record, signals=dict(o.record.signals, **{o.replayer.compared[0]: np.where(
+        np.arange(len(measured)) % 100 == 0, np.nan, measured)}))
+    hole = simulate(o.replayer, gappy, fit.effects).signals[o.replayer.compared[0]]
+    assert np.isnan(hole[::100]).all() and np.isfinite(hole[1::100]).all()
 
 
 def test_linearised_closed_loop_predictions_match_runs_at_the_drawn_parameters(setting, fitted):
@@ -99,7 +120,7 @@ def test_linearised_closed_loop_predictions_match_runs_at_the_drawn_parameters(s
     draws = NoiseBootstrap(o, [fit], fit.effects, seed=7, draws=3).run()
     after = rep.closed_loop(o.record, fit.effects)
     for b, linear in enumerate(draw_predictions(rep, o.record, fit.effects, after, draws)):
-        k = fit.x[0] + draws.deviations[0][b, 0]
+        k = fit.x[0] - draws.deviations[0][b, 0]
         run = rep.closed_loop(o.record, Effects([Effect("parameter", "component:Sigma2", {"k": k})]))
         for s in rep.compared:
             moved = np.linalg.norm(run[s] - after[s])
@@ -135,12 +156,10 @@ def test_no_linearised_interval_through_an_effect_that_is_not_smooth(setting, fi
     """A quantiser's closed loop jumps with its resolution: a secant one spread long through those jumps
     would overstate the gap reduction's spread (it did: [11 %, 43 %] around a reduction of 54 %), so the
     linearisation refuses it and says why."""
-    from fmicpem.diagnosis.bootstrap import NoiseDraws
-
     rep, _ = setting
     o, fit = fitted
     rough = dataclasses.replace(fit, candidate=dataclasses.replace(fit.candidate, smooth=False))
-    draws = NoiseDraws([rough], [np.full((3, 1), 1e-4)], 3, 3, 7)
+    draws = NoiseDraws([rough], [np.full((3, 1), 1e-4)], [np.zeros(1)], 3, 3, 7)
     with pytest.raises(ValueError, match="not smooth in the parameters of"):
         list(draw_predictions(rep, o.record, fit.effects, {}, draws))
 
@@ -150,17 +169,57 @@ def test_the_draws_spread_at_least_as_the_reported_interval(fitted):
     model's error more than the noise: Silverbox's k3), the reported interval is the least-squares one, and
     the draws behind the gap reduction's interval are scaled up to it column by column; their correlation
     stays. NaN (an undetermined parameter) and a spread already wider leave a column alone."""
-    from fmicpem.diagnosis.bootstrap import NoiseDraws
-
     _, fit = fitted
     rng = np.random.default_rng(3)
     base = rng.normal(size=(40, 3)) @ np.array([[1.0, 0.5, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
-    draws = NoiseDraws([fit], [base * [1e-3, 2e-3, 5e-3]], 40, 40, 7)
+    draws = NoiseDraws([fit], [base * [1e-3, 2e-3, 5e-3]], [np.zeros(3)], 40, 40, 7)
     before = draws.spread(0)
     draws.at_least(0, np.array([4e-3, 1e-3, np.nan]))
     after = draws.spread(0)
     assert after == pytest.approx([4e-3, before[1], before[2]], rel=1e-12)
     assert np.corrcoef(draws.deviations[0].T) == pytest.approx(np.corrcoef(base.T), abs=1e-12)
-    zero = NoiseDraws([fit], [np.zeros((5, 1))], 5, 5, 7)
+    zero = NoiseDraws([fit], [np.zeros((5, 1))], [np.zeros(1)], 5, 5, 7)
     zero.at_least(0, np.array([1.0]))
     assert np.all(zero.deviations[0] == 0)
+
+
+def test_the_bias_of_a_chain_fed_the_denoised_command_is_found_and_removed(tmp_path):
+    """Active truncation, second-order actuator (12.566 rad/s, damping 0.6), 1 % noise: the replayed command
+    wanders from its log, so the actuator chain is fed the denoised log (low-passed at about 3.8 Hz), and the
+    fit comes out about 2 % low on every noise seed. Crude Monte Carlo: the fits on four records with their
+    own noise give that bias; the bootstrap on the first record alone must find it within 25 %, and the fit
+    minus it must lie within 0.5 % of the truth."""
+    build_all()
+    case = synthetic.case("actuator_second_order", "active_truncation")
+    study = load_study(case.study)
+    setup = read_setup(study)
+    rep = Replayer(study, setup)
+    (effect,) = case.effects.items
+    truth = np.array(list(effect.params.values()))
+
+    def fit_on(seed: int):
+        path = synthetic.generate_record(study, case.effects, tmp_path / f"record_{seed}.csv", noise=0.01,
+                                         excitation=case.calibration.excitation(study), seed=seed,
+                                         duration=case.duration)
+        record = read_record(path, setup.channels, study.settings.dt, setup.time_column, rep.inputs)
+        o = Objective(rep, record, error_scales(rep, record))
+        (candidate,) = [c for c in library(rep, record).candidates
+                        if c.kind == "second_order" and c.location == "chain:actuator"]
+        return o, calibrate(candidate, o)
+
+    o, fit = fit_on(0)
+    assert any("the denoised log is used" in n for n in o.record.notes)
+    assert fit.x[0] < 0.985 * truth[0]  # the bias this test is about
+    monte_carlo = np.mean([fit.x] + [fit_on(seed)[1].x for seed in (1, 2, 3)], axis=0) - truth
+    draws = NoiseBootstrap(o, [fit], fit.effects, seed=7, draws=20).run()
+    assert draws.used == 20
+    assert draws.bias[0] == pytest.approx(monte_carlo, rel=0.25), (draws.bias[0], monte_carlo)
+    assert fit.x - draws.bias[0] == pytest.approx(truth, rel=0.005)
+
+
+def test_the_report_says_what_bias_was_removed():
+    from fmicpem.diagnosis.report import _parameters
+
+    corrected = {"omega": {"value": 12.57, "low": 12.5, "high": 12.64, "noise_sd": 0.03, "bias": -0.2862}}
+    assert _parameters(corrected) == "omega = 12.57 [12.5, 12.64] (bias -0.2862 removed)"
+    assert _parameters({"k": {"value": 1.08, "low": 1.07, "high": 1.09, "bias": 0.0}}) == "k = 1.08 [1.07, 1.09]"

@@ -1,30 +1,39 @@
-"""How far the selected effects' parameters, and the gap reduction they give, move with the measurement noise:
-a linearised parametric bootstrap.
+"""How far the selected effects' parameters, and the gap reduction they give, move with the measurement noise,
+and how far the diagnosis itself pulls them off: a linearised parametric bootstrap.
 
 Why: the least-squares intervals (:func:`.calibrate.intervals`) take the residual's correlation from its
 lag-1 autocorrelation. A cut replay driven by noisy logs leaves the input noise, filtered by the model, in its
 residual, correlated over hundreds of steps. On the oscillators with 1 % noise those intervals were 1.7-6.4
-times narrower than the scatter of the fits over noise seeds (``benchmarks/interval_spread.py``).
+times narrower than the scatter of the fits over noise seeds (``benchmarks/interval_spread.py``). And the
+way a noisy record is replayed can bias a fit whatever the noise draw: an actuator chain fed the denoised
+command log (:meth:`.replay.Replayer.chain_input`, low-passed at about 3.8 Hz on active truncation) fitted
+its second-order frequency 2.3 % low on every noise seed (``benchmarks/driver_band.py``).
 
-How: each of ``draws`` draws copies the calibration record and adds another realisation of white noise to
-every logged signal, each at its :func:`~.records.noise_level` (:meth:`.replay.Replayer.with_noise`). It
-replays the cut model with the selected effects on the copy. The change of the residual,
-``r_b = r(copy) - r(record)``, is what a record made by the fitted model, with new noise, would leave at the
-fitted values; the inputs' noise acts through the model as it did on the record. One Gauss-Newton step,
-``d_b = -J+ r_b`` (``J``: the selected fits' Jacobians side by side, their nuisance columns included), is the
-draw's deviation of all their parameters at once, so that their correlation is kept. Their root mean square
-over the draws (the errors-in-variables bias, their mean, included) is the parameters' spread over
-measurement noise (the engine keeps it in ``Fit.noise_sd``); the reported interval is the wider of it and
-the least-squares one. Drifts and signal losses keep their own intervals (:mod:`.events`).
+How: the closed loop with the selected effects as fitted, driven by the record's inputs as they drive the
+model, makes a noise-free copy of every logged signal (:func:`simulate`; its inputs are those drivers). Each
+of ``draws`` draws adds white noise to every one of them at the measured record's :func:`~.records.
+noise_level` of that signal (:func:`simulated_record`) and replays the cut model with the selected effects on
+that record, which goes through the whole pipeline as a measured one would (denoising, the choice of chain
+inputs). Its residual ``r_b`` is what the fitted model's own record leaves at the fitted values. One
+Gauss-Newton step, ``d_b = -J+ r_b`` (``J``: the selected fits' Jacobians side by side, their nuisance columns
+included), is the draw's deviation of all their parameters at once, so that their correlation is kept.
+
+- Their mean over the draws is the diagnosis's own bias at the fitted values (:attr:`NoiseDraws.bias`). The
+  engine subtracts it from each fit of a smooth effect (``Candidate.smooth``; a quantiser's resolution, a
+  saturation's limit and a hold's period are not corrected, the mean is left in their spread), the standard
+  bootstrap bias correction: it assumes the bias changes little between the fit and the truth.
+- Their root mean square about that mean (about zero where nothing is corrected) is the parameters' spread
+  over measurement noise (``Fit.noise_sd``); the reported interval is the wider of it and the least-squares
+  one, around the corrected value. Drifts and signal losses keep their own intervals (:mod:`.events`).
 
 The gap reduction's interval (:func:`draw_predictions`): the closed-loop replay with the selected effects is
 linearised in each parameter by a secant one spread long; each draw's prediction is that linearisation at
-the draw's parameters (each parameter's deviations scaled up to its least-squares standard deviation where
-that is the wider, :meth:`NoiseDraws.at_least`, so that they spread as its reported interval does); the 2.5
-and 97.5 % points of the reductions over the draws are reported. It carries
-the parameters' uncertainty to the reduction on the records as measured, not the records' own noise. It is
-refused for an effect whose closed loop jumps with its parameter (``Candidate.smooth`` False: quantisation,
-saturation, zero-order hold).
+the draw's parameters, the corrected fit minus the draw's centred deviation (each parameter's deviations
+scaled up to its least-squares standard deviation where that is the wider, :meth:`NoiseDraws.at_least`, so
+that they spread as its reported interval does); the 2.5 and 97.5 % points of the reductions over the draws
+are reported. It carries the parameters' uncertainty to the reduction on the records as measured, not the
+records' own noise. It is refused for an effect whose closed loop jumps with its parameter (``Candidate.
+smooth`` False).
 
 Draw ``b`` uses ``numpy.random.default_rng([seed, STREAM, b])`` (``seed``: the study's), so the numbers do
 not depend on the number of workers.
@@ -33,6 +42,7 @@ not depend on the number of workers.
 from __future__ import annotations
 
 import dataclasses
+import uuid
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 
@@ -40,19 +50,49 @@ import numpy as np
 
 from fmicpem.diagnosis.calibrate import Fit, Objective
 from fmicpem.diagnosis.effects import Effects
-from fmicpem.diagnosis.records import Record
+from fmicpem.diagnosis.records import Record, noise_level
 from fmicpem.diagnosis.replay import PENALTY, Prediction, Replayer, residuals
 
 DRAWS = 50  # the spread's relative standard error is about 1 / sqrt(2 DRAWS) = 10 %
 STREAM = 0xB007  # the bootstrap's random stream beside the study's seed
 
 
-def noisy_residual(objective: Objective, effects: Effects, seed: int, draw: int) -> np.ndarray:
-    """The residual of ``objective`` with ``effects`` (in its units, on its samples) on a copy of its record
-    whose every logged signal carries another realisation of its measurement noise (draw ``draw``)."""
-    rep, record = objective.replayer, objective.record
-    noisy = rep.with_noise(record, list(record.signals), np.random.default_rng([seed, STREAM, draw]))
-    return residuals(noisy, rep.cut(noisy, effects), rep.compared, objective.scales, objective.mask)
+@dataclass
+class Simulated:
+    """A record as the fitted model makes it: ``signals``, each logged signal of the measured record without
+    noise (NaN where the measured one is missing); ``levels``, the measured one's noise level (its unit)."""
+
+    signals: dict[str, np.ndarray]
+    levels: dict[str, float]
+
+
+def simulate(replayer: Replayer, record: Record, effects: Effects) -> Simulated | None:
+    """:class:`Simulated` for ``record`` by the closed loop with ``effects`` (the inputs as they drive the
+    model: :meth:`~.replay.Replayer.driver`); None when that run does not run through."""
+    loop = replayer.closed_loop(record, effects)
+    signals = {}
+    for s, measured in record.signals.items():
+        clean = replayer.driver(record, s) if s in replayer.inputs else loop[s]
+        if not np.isfinite(clean[np.isfinite(measured)]).all():
+            return None
+        signals[s] = np.where(np.isfinite(measured), clean, np.nan)
+    return Simulated(signals, {s: noise_level(v, record.dt) for s, v in record.signals.items()})
+
+
+def simulated_record(record: Record, simulated: Simulated, rng: np.random.Generator) -> Record:
+    """A record like ``record`` whose signals are ``simulated`` plus white noise at their levels (drawn from
+    ``rng`` in the record's channel order); the replays choose its chain inputs afresh."""
+    signals = {s: v + simulated.levels[s] * rng.standard_normal(len(v)) for s, v in simulated.signals.items()}
+    return dataclasses.replace(record, signals=signals, notes=[], token=uuid.uuid4().hex)
+
+
+def simulated_residual(objective: Objective, effects: Effects, simulated: Simulated, seed: int,
+                       draw: int) -> np.ndarray:
+    """The residual of ``objective`` with ``effects`` (in its units, on its samples) on draw ``draw``'s
+    :func:`simulated_record`."""
+    rep = objective.replayer
+    record = simulated_record(objective.record, simulated, np.random.default_rng([seed, STREAM, draw]))
+    return residuals(record, rep.cut(record, effects), rep.compared, objective.scales, objective.mask)
 
 
 def bootstrapped(fit: Fit) -> bool:
@@ -63,17 +103,19 @@ def bootstrapped(fit: Fit) -> bool:
 @dataclass
 class NoiseDraws:
     """``deviations[i]``: ``(draws, columns of fits[i].jac)`` deviations of ``fits[i]``'s parameters (then its
-    nuisance ones) over the draws, or None for a random effect; ``used``: the draws whose replay ran through
-    (a replay that failed is left out); ``seed`` as in the module docstring."""
+    nuisance ones) over the draws, about ``bias[i]`` (their mean, for a smooth effect; zeros otherwise), or
+    None for a random effect; ``used``: the draws whose replay ran through (a replay that failed is left
+    out); ``seed`` as in the module docstring."""
 
     fits: list[Fit]
     deviations: list[np.ndarray | None]
+    bias: list[np.ndarray | None]
     draws: int
     used: int
     seed: int
 
     def spread(self, i: int) -> np.ndarray | None:
-        """Root mean square deviation of each column of ``fits[i]`` (None for a random effect)."""
+        """Root mean square deviation of each column of ``fits[i]`` about its bias (None for a random effect)."""
         d = self.deviations[i]
         return None if d is None or not len(d) else np.sqrt(np.mean(d ** 2, axis=0))
 
@@ -89,32 +131,37 @@ class NoiseDraws:
 
 class NoiseBootstrap:
     """The draws of the module docstring for the selected ``fits`` (all effects in ``fixed``) on
-    ``objective``; ``run_draws(fixed, seed, draws)`` returns the noisy residuals in draw order (the workers'
-    :meth:`~.parallel.Workers.noise_residuals`; by default computed here)."""
+    ``objective``; ``run_draws(fixed, simulated, seed, draws)`` returns the residuals in draw order (the
+    workers' :meth:`~.parallel.Workers.simulated_residuals`; by default computed here)."""
 
     def __init__(self, objective: Objective, fits: Sequence[Fit], fixed: Effects, seed: int, draws: int = DRAWS,
-                 run_draws: Callable[[Effects, int, int], list[np.ndarray]] | None = None):
+                 run_draws: Callable[[Effects, Simulated, int, int], list[np.ndarray]] | None = None):
         if draws < 2:
             raise ValueError(f"bootstrap draws must be at least 2, not {draws}")
         self.objective, self.fits, self.fixed, self.seed, self.draws = objective, list(fits), fixed, seed, draws
-        self.run_draws = run_draws or (lambda f, s, n: [noisy_residual(objective, f, s, b) for b in range(n)])
+        self.run_draws = run_draws or (lambda f, sim, s, n: [simulated_residual(objective, f, sim, s, b)
+                                                             for b in range(n)])
 
     def run(self) -> NoiseDraws:
-        """The draws (none when no fit is a least-squares one)."""
-        base = self.objective.residuals(self.fixed)
+        """The draws (none when no fit is a least-squares one or the closed loop does not run through)."""
+        n = len(self.objective.residuals(self.fixed))
         deviations: list[np.ndarray | None] = [None] * len(self.fits)
-        usable = [i for i, f in enumerate(self.fits) if bootstrapped(f) and f.jac.shape[0] == len(base)]
-        if not usable:
-            return NoiseDraws(self.fits, deviations, self.draws, 0, self.seed)
-        changes = [r - base for r in self.run_draws(self.fixed, self.seed, self.draws)
-                   if len(r) == len(base) and np.all(np.abs(r) < PENALTY)]
-        if changes:
+        bias: list[np.ndarray | None] = [None] * len(self.fits)
+        usable = [i for i, f in enumerate(self.fits) if bootstrapped(f) and f.jac.shape[0] == n]
+        simulated = simulate(self.objective.replayer, self.objective.record, self.fixed) if usable else None
+        if simulated is None:
+            return NoiseDraws(self.fits, deviations, bias, self.draws, 0, self.seed)
+        kept = [r for r in self.run_draws(self.fixed, simulated, self.seed, self.draws)
+                if len(r) == n and np.all(np.abs(r) < PENALTY)]
+        if kept:
             pinv = np.linalg.pinv(np.hstack([self.fits[i].jac for i in usable]))
-            joint = -np.array([pinv @ r for r in changes])
+            joint = -np.array([pinv @ r for r in kept])
             edges = np.cumsum([0] + [self.fits[i].jac.shape[1] for i in usable])
             for i, start, stop in zip(usable, edges[:-1], edges[1:]):
-                deviations[i] = joint[:, start:stop]
-        return NoiseDraws(self.fits, deviations, self.draws, len(changes), self.seed)
+                d = joint[:, start:stop]
+                bias[i] = d.mean(axis=0) if self.fits[i].candidate.smooth else np.zeros(stop - start)
+                deviations[i] = d - bias[i]
+        return NoiseDraws(self.fits, deviations, bias, self.draws, len(kept), self.seed)
 
 
 def _swap(effects: Effects, old: Effects, new: Effects) -> Effects:
@@ -142,8 +189,9 @@ def _moved(fit: Fit, column: int, step: float) -> tuple[Fit, float]:
 
 def draw_predictions(replayer: Replayer, record: Record, effects: Effects, after: Prediction,
                      draws: NoiseDraws) -> Iterator[Prediction]:
-    """The closed-loop prediction of ``record`` at each draw's parameters, linearised around ``after`` (the
-    replay with ``effects``, which hold the selected fits' effects as fitted) by secants one spread long.
+    """The closed-loop prediction of ``record`` at each draw's parameters (the fit minus the draw's deviation),
+    linearised around ``after`` (the replay with ``effects``, which hold the selected fits' effects as fitted,
+    bias-corrected) by secants one spread long.
     Nothing when no selected effect has draws; ValueError when a secant's run does not run through or an
     effect with draws is not smooth in its parameters (a quantiser's resolution, a saturation's limit, a
     zero-order hold's period: a secant through its jumps would overstate the spread)."""
@@ -166,4 +214,4 @@ def draw_predictions(replayer: Replayer, record: Record, effects: Effects, after
     if not secants:
         return
     for b in range(draws.used):
-        yield {s: after[s] + sum(draws.deviations[i][b, j] * g[s] for i, j, g in secants) for s in replayer.compared}
+        yield {s: after[s] - sum(draws.deviations[i][b, j] * g[s] for i, j, g in secants) for s in replayer.compared}

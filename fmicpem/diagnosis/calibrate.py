@@ -106,6 +106,7 @@ class Fit:
     note: str = ""  # how a random effect's parameters were obtained (the report's note)
     realised: dict = field(default_factory=dict, repr=False)  # a random effect's realisations on held-out records
     noise_sd: np.ndarray | None = None  # the parameters' spread over measurement noise (:mod:`.bootstrap`)
+    bias: np.ndarray | None = None  # the diagnosis's own bias, subtracted from ``x`` (:mod:`.bootstrap`)
 
     @property
     def n_parameters(self) -> int:

@@ -36,8 +36,10 @@ Decision rules (all stated in the report):
   constant bias found before a drift, whose realisation follows any offset); the survivors are reported
   ranked by their own contribution, the pruned effects with the reason. If the survivors' closed-loop gap
   is not below the model's, the forward selection is kept unpruned (each of its steps lowered that gap);
-- last, the intervals of the selected least-squares effects are widened to their spread over measurement
-  noise, and the gap reductions get intervals from it (:mod:`.bootstrap`).
+- last, a parametric bootstrap (:mod:`.bootstrap`) on records the fitted model makes, with new measurement
+  noise: the selected smooth least-squares effects are corrected for the bias the diagnosis itself leaves
+  (a chain fed a denoised log, for one), their intervals widened to their spread over the noise, and the gap
+  reductions, on every record with the corrected effects, get intervals from it.
 """
 
 from __future__ import annotations
@@ -62,7 +64,7 @@ from fmicpem.diagnosis.parallel import Workers
 from fmicpem.diagnosis.records import Record, read_record
 from fmicpem.diagnosis.replay import Prediction, Replayer, error_scales, residuals
 from fmicpem.diagnosis.setup import DiagnosisSetup, read_setup
-from fmicpem.diagnosis.stepwise import BIC_MARGIN, HELD_OUT_TIE, Backward, choose, close_to_best
+from fmicpem.diagnosis.stepwise import BIC_MARGIN, HELD_OUT_TIE, Backward, choose, close_to_best, realise_held
 from fmicpem.study import Study, load_study
 
 COLLINEAR = 0.98
@@ -222,13 +224,16 @@ class Diagnosis:
                 if pruned and closed.of(rep.closed_loop(record, fixed)) >= gap_nominal:
                     self.progress("the pruned set does not lower the closed-loop gap: the forward selection is kept")
                     selected, fixed, pruned, chosen_rows = forward_fits, forward_fixed, [], forward_rows
-                    backward.realise_held(selected)
+                    realise_held(held, selected)
             for f in selected:
                 if f.candidate.kind == "signal_loss":
                     self._estimate_loss(workers, f, sum((g.effects for g in selected if g is not f), Effects()))
             bootstrap_started = time.perf_counter()
             noise = (self._noise_bootstrap(workers, objective, selected, chosen_rows, fixed)
                      if any(bootstrapped(f) for f in selected) else None)
+            if noise is not None and noise.used:  # the bias-corrected effects, on every record
+                fixed = sum((f.effects for f in selected), Effects())
+                realise_held(held, selected)
             bootstrap_s = time.perf_counter() - bootstrap_started
         self.progress("replaying the model with the selected effects")
         realised = {record.key: fixed} | ({h.record.key: h.fixed for h in held} if self.validation else {})
@@ -267,16 +272,18 @@ class Diagnosis:
 
     def _noise_bootstrap(self, workers: Workers, objective: Objective, selected: list[Fit], rows: list[dict],
                          fixed: Effects) -> NoiseDraws:
-        """The selected least-squares effects' spread over measurement noise (:mod:`.bootstrap`, its draws on
-        ``workers``); their intervals, and the draws' deviations, are widened to it where it is larger. ``rows``:
-        their candidate rows."""
-        self.progress(f"bootstrap: {DRAWS} cut replays with new measurement noise")
+        """The selected least-squares effects' bias and spread over measurement noise (:mod:`.bootstrap`, its
+        draws on ``workers``): each smooth one's bias is subtracted from its parameters (and from its re-tuned
+        nuisance ones: :func:`_corrected`); the intervals, and the draws' deviations, are widened to the spread
+        where it is larger. ``rows``: their candidate rows."""
+        self.progress(f"bootstrap: {DRAWS} cut replays of the fitted model's record with new measurement noise")
         noise = NoiseBootstrap(objective, selected, fixed, self.study.settings.seed, DRAWS,
-                               workers.noise_residuals).run()
+                               workers.simulated_residuals).run()
         n_eff = {id(r["fit"]): r["n_eff"] for r in rows}
         for i, f in enumerate(selected):
             spread = noise.spread(i)
             if spread is not None:
+                _corrected(f, noise.bias[i])
                 f.noise_sd = spread[:len(f.x)]
                 f.interval = intervals(f, len(f.residual), n_eff[id(f)], at_least=f.noise_sd)
                 noise.at_least(i, standard_deviations(f, len(f.residual), n_eff[id(f)]))
@@ -500,7 +507,9 @@ def _candidate_row(row: dict, rank: int) -> dict:
     return {"effect": f.candidate.kind, "location": f.candidate.location,
             "parameters": {n: {"value": float(v), "low": _num(lo), "high": _num(hi)}
                            | ({} if f.noise_sd is None else {"noise_sd": float(sd)})
-                           for n, v, (lo, hi), sd in zip(f.candidate.names, f.x, iv, _or_nan(f.noise_sd, len(f.x)))},
+                           | ({} if f.bias is None else {"bias": float(b)})
+                           for n, v, (lo, hi), sd, b in zip(f.candidate.names, f.x, iv, _or_nan(f.noise_sd, len(f.x)),
+                                                            _or_nan(f.bias, len(f.x)))},
             "delta_bic": row["delta_bic"], "gap_removed": row["gap_removed"],
             "held_out_ratio": row["held_out"], "n_eff": row["n_eff"], "rank": rank, "rss": f.rss,
             "evaluations": f.evaluations, "score": row["gap_removed"],
@@ -511,6 +520,16 @@ def _candidate_row(row: dict, rank: int) -> dict:
 
 def _or_nan(values: np.ndarray | None, n: int) -> np.ndarray:
     return np.full(n, np.nan) if values is None else values
+
+
+def _corrected(fit: Fit, bias: np.ndarray) -> None:
+    """``fit`` with ``bias`` (its parameters', then its nuisance ones') subtracted, within their bounds;
+    ``fit.bias`` keeps what was subtracted from its own."""
+    own = len(fit.x)
+    x = np.clip(fit.x - bias[:own], fit.candidate.lower, fit.candidate.upper)
+    fit.bias, fit.x = fit.x - x, x
+    if fit.nuisance is not None and len(bias) > own:
+        fit.nuisance_x = np.clip(fit.nuisance_x - bias[own:], fit.nuisance.lower, fit.nuisance.upper)
 
 
 def _num(v: float) -> float | None:

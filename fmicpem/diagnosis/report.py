@@ -61,12 +61,14 @@ def _candidate_name(candidate: Mapping) -> str:
 
 
 def _parameters(parameters: Mapping | None) -> str:
-    """``name = value [low, high]`` for each fitted parameter."""
+    """``name = value [low, high]`` for each fitted parameter, and the bias removed from it if any."""
     def one(name: str, p: object) -> str:
         if not isinstance(p, Mapping):
             return f"{name} = {_number(p)}"
         bounds = [p.get("low"), p.get("high")]
-        return f"{name} = {_number(p.get('value'))}" + ("" if bounds == [None, None] else f" {_interval(bounds)}")
+        removed = f" (bias {_number(p['bias'])} removed)" if p.get("bias") else ""
+        return (f"{name} = {_number(p.get('value'))}" + ("" if bounds == [None, None] else f" {_interval(bounds)}")
+                + removed)
 
     return "; ".join(one(name, p) for name, p in (parameters or {}).items())
 
@@ -136,10 +138,12 @@ _CANDIDATE_HEADERS = ["rank", "effect", "location", "fitted parameters [interval
                       "gap removed", "validation gap removed", "note"]
 
 
-_INTERVALS_CAVEAT = ("<p>Intervals are 95 %. Those of the selected effects fitted by least squares (all but a "
-                     "drift and a signal loss) are the wider of the least-squares interval and the fitted values' "
-                     "spread over new realisations of the measurement noise on every logged channel, the inputs "
-                     "too (a bootstrap; docs/diagnosis.md). The other candidates' least-squares intervals leave "
+_INTERVALS_CAVEAT = ("<p>Intervals are 95 %. The selected effects fitted by least squares (all but a drift and a "
+                     "signal loss) are refitted, to first order, on records their own model makes with new "
+                     "measurement noise on every logged channel, the inputs too (a parametric bootstrap; "
+                     "docs/diagnosis.md). A smooth effect's value is corrected for the mean of those refits (the "
+                     "bias the diagnosis itself leaves, given as 'bias'), and its interval is the wider of the "
+                     "least-squares one and their spread. The other candidates' least-squares intervals leave "
                      "out the inputs' noise and are too narrow on noisy records (1.7 to 6.4 times, measured).</p>")
 
 

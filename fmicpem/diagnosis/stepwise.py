@@ -99,6 +99,16 @@ class Trial:
     row: dict
 
 
+def realise_held(held: Sequence, fits: Sequence[Fit]) -> float:
+    """Set the effects of every held-out record (the engine's ``_HeldOut``) to ``fits``, random ones realised
+    there; their total RSS."""
+    for h in held:
+        h.fixed = Effects()
+        for f in fits:
+            h.fixed = h.with_fit(f)
+    return sum(h.rss(h.fixed) for h in held)
+
+
 class Backward:
     """Backward elimination on ``objective`` (calibration samples) and ``held`` (the engine's held-out
     records, whose ``fixed`` effects it sets); ``row`` computes a candidate's statistics as the forward
@@ -107,14 +117,6 @@ class Backward:
     def __init__(self, objective: Objective, held: list, row: Row, lengths: list[int]):
         self.objective, self.held, self.row, self.lengths = objective, held, row, lengths
 
-    def realise_held(self, fits: Sequence[Fit]) -> float:
-        """Set every held-out record's effects to ``fits`` (random ones realised there); their total RSS."""
-        for h in self.held:
-            h.fixed = Effects()
-            for f in fits:
-                h.fixed = h.with_fit(f)
-        return sum(h.rss(h.fixed) for h in self.held)
-
     def trial(self, fits: list[Fit], i: int) -> Trial:
         """Effect ``i`` of ``fits`` tried out (see :class:`Trial`)."""
         head = fits[:i]
@@ -122,7 +124,7 @@ class Backward:
         tail, fixed = chain(fits[i + 1:], self.objective, head_effects)
         others = head + tail
         mine = refit(fits[i], self.objective, fixed)
-        held_now = self.realise_held(others)
+        held_now = realise_held(self.held, others)
         if mine is None:
             return Trial(i, others, {"fit": None, "delta_bic": 0.0, "held_out": 1.0, "gap_removed": 0.0,
                                      "n_eff": float(sum(self.lengths))})
@@ -149,7 +151,7 @@ class Backward:
             worst = max(drops, key=lambda t: (t.row["fit"] is None, t.row["delta_bic"]))
             pruned.append(_pruned(fits[worst.index], worst, fits))
             fits = worst.others
-        self.realise_held(fits)
+        realise_held(self.held, fits)
         for t in trials:
             f = fits[t.index]
             if f.interval is None and f.realisation is None:
