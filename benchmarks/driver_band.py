@@ -36,8 +36,7 @@ def fitted(case: synthetic.SyntheticCase, path: str, cutoff: float) -> list[floa
     replayer = Replayer(study, setup)
     record = read_record(path, setup.channels, study.settings.dt, setup.time_column, replayer.inputs)
     for sent in replayer.chain_of(CHAIN).sent:  # as chain_input decides for a replay that wanders
-        replayer._drivers[(record.token, "source", sent)] = True
-        replayer._drivers[(record.token, sent)] = lowpass(record.signals[sent], record.dt, cutoff)
+        replayer.feed(record, sent, lowpass(record.signals[sent], record.dt, cutoff))
     (effect,) = case.effects.items
     (candidate,) = [c for c in library(replayer, record).candidates
                     if c.kind == effect.kind and c.location == f"chain:{CHAIN}"]

@@ -113,6 +113,27 @@ def test_cut_replay_localises_a_withheld_actuator_delay(study, tmp_path):
     assert all(rms(fixed, s) < 1e-9 for s in rep.compared)
 
 
+def test_a_chain_can_be_fed_a_chosen_input(study, tmp_path):
+    """``Replayer.feed``: the actuator chain fed its own sent log replays as it does from the sending FMU
+    (noise-free record: the same to rounding); fed twice that log, its received signal doubles (the nominal
+    chain is linear). A signal no cut chain sends, or a series of the wrong length, is refused by name."""
+    path = make_record(study, Effects(), tmp_path / "cal.csv", seed=1)
+    setup = read_setup(study)
+    rep = Replayer(study, setup)
+    rec = read_record(path, setup.channels, study.settings.dt, inputs=rep.inputs)
+    chain = rep.chain_of("actuator")
+    (sent,), (received,) = chain.sent, chain.received
+    own = rep.cut(rec)[received]
+    rep.feed(rec, sent, rec.signals[sent])
+    assert np.max(np.abs(rep.cut(rec)[received] - own)) < 1e-9 * np.max(np.abs(own))
+    rep.feed(rec, sent, 2 * rec.signals[sent])
+    assert rep.cut(rec)[received] == pytest.approx(2 * own, abs=1e-9 * np.max(np.abs(own)))
+    with pytest.raises(ValueError, match="no cut chain sends 'Sigma2.F'"):
+        rep.feed(rec, "Sigma2.F", rec.signals[sent])
+    with pytest.raises(ValueError, match=f"'{sent}': 3 values for a record of {len(rec.time)} samples"):
+        rep.feed(rec, sent, np.zeros(3))
+
+
 def test_evaluations_on_top_of_fixed_effects_reuse_their_replay_and_give_the_same_numbers(study, tmp_path,
                                                                                           monkeypatch):
     """With the selected effects fixed (:meth:`Objective.fix`), a candidate's evaluation re-runs only what the

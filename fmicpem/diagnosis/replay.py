@@ -285,6 +285,19 @@ class Replayer:
                                     "the noise level), the denoised log is used")
         return self.driver(record, signal) if self._drivers[key] else prediction[signal]
 
+    def feed(self, record: Record, signal: str, values: np.ndarray) -> None:
+        """Feed the chain that sends ``signal`` ``values`` (on the grid of ``record``) in every replay of
+        ``record``, in place of :meth:`chain_input`'s choice: a study of what a chain's input does to its fit
+        (``benchmarks/driver_band.py``). ValueError if no cut chain sends ``signal`` or the lengths differ."""
+        if not any(signal in ch.sent for ch in self.cut_chains):
+            raise ValueError(f"no cut chain sends '{signal}' (sent: "
+                             f"{', '.join(s for ch in self.cut_chains for s in ch.sent) or 'none'})")
+        values = np.asarray(values, dtype=float)
+        if values.shape != record.time.shape:
+            raise ValueError(f"'{signal}': {len(values)} values for a record of {len(record.time)} samples")
+        self._drivers[(record.token, "source", signal)] = True
+        self._drivers[(record.token, signal)] = values
+
     def _replay_chain(self, system: System, chain: CutChain, record: Record, prediction: Prediction) -> Prediction:
         sent = np.column_stack([self.chain_input(record, s, prediction) for s in chain.sent])
         specs = system.chain(chain.name).artefacts if chain.name in {c.name for c in system.chains} else []
