@@ -10,8 +10,9 @@ It prints:
 - the fitted values' mean and scatter over the seeds;
 - the least-squares standard deviation (:func:`~fmicpem.diagnosis.calibrate.intervals`: Gauss-Newton,
   inflated by the effective sample size) and how often its 95 % interval holds the true value;
-- the bootstrap spread over measurement noise (:mod:`fmicpem.diagnosis.bootstrap`, 50 draws, the study's seed)
-  and how often the interval the diagnosis reports for a selected effect (the wider of the two) holds it;
+- the bootstrap (:mod:`fmicpem.diagnosis.bootstrap`, 50 draws, the study's seed): its mean bias, the mean of
+  the fits corrected for it, its spread over measurement noise, and how often the interval the diagnosis
+  reports for a selected effect (the corrected value +- 1.96 times the wider of the two sds) holds it;
 - for comparison, Newey-West (Bartlett) sandwich standard deviations at several bandwidths. They are computed
   from the score series summed over the compared signals at each step; the diagnosis does not use them.
 """
@@ -56,9 +57,10 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=10)
     args = parser.parse_args()
     warnings.simplefilter("ignore")
-    print("| case | parameter | true | mean | scatter (sd) | least-squares sd | held | bootstrap sd | held | "
+    print("| case | parameter | true | mean | scatter (sd) | least-squares sd | held | bootstrap bias | "
+          "corrected mean | corrected scatter | bootstrap sd | held | "
           + " | ".join(f"Newey-West sd, {b} steps" for b in BANDWIDTHS) + " |")
-    print("|---" * (9 + len(BANDWIDTHS)) + "|")
+    print("|---" * (12 + len(BANDWIDTHS)) + "|")
     folder = Path(tempfile.mkdtemp())
     for name in args.case:
         case = synthetic.case(name, "oscillator")
@@ -82,18 +84,23 @@ def main() -> None:
             lengths = [len(record.signals[s]) for s in replayer.compared]
             n_eff = effective_size(fit.residual, lengths)
             low, high = intervals(fit, len(fit.residual), n_eff)[0]
-            spread = NoiseBootstrap(objective, [fit], fit.effects, study.settings.seed).run().spread(0)
+            raw = fit.x[0]
+            draws = NoiseBootstrap(objective, [fit], fit.effects, study.settings.seed).run()
+            spread = draws.spread(0)
+            sandwich = [sandwich_sd(fit, lengths, b) for b in BANDWIDTHS]
+            draws.correct(0)  # as the engine does for a selected effect
             wide_low, wide_high = intervals(fit, len(fit.residual), n_eff, at_least=spread[:1])[0]
-            rows.append([fit.x[0], (high - low) / 2 / 1.96, low, high, spread[0], wide_low, wide_high,
-                         *(sandwich_sd(fit, lengths, b) for b in BANDWIDTHS)])
+            rows.append([raw, (high - low) / 2 / 1.96, low, high, spread[0], wide_low, wide_high,
+                         fit.bias[0], fit.x[0], *sandwich])
         r = np.array(rows)
         parameter = candidate.names[0]
         true = float(next(iter(effect.params.values())))
         held = np.mean((r[:, 2] <= true) & (true <= r[:, 3]))
         held_wide = np.mean((r[:, 5] <= true) & (true <= r[:, 6]))
         print(f"| {name} | {parameter} | {true:g} | {r[:, 0].mean():.6g} | {r[:, 0].std(ddof=1):.3g} | "
-              f"{r[:, 1].mean():.3g} | {held:.2f} | {r[:, 4].mean():.3g} | {held_wide:.2f} | "
-              + " | ".join(f"{v:.3g}" for v in r[:, 7:].mean(axis=0)) + " |", flush=True)
+              f"{r[:, 1].mean():.3g} | {held:.2f} | {r[:, 7].mean():.3g} | {r[:, 8].mean():.6g} | "
+              f"{r[:, 8].std(ddof=1):.3g} | {r[:, 4].mean():.3g} | {held_wide:.2f} | "
+              + " | ".join(f"{v:.3g}" for v in r[:, 9:].mean(axis=0)) + " |", flush=True)
 
 
 if __name__ == "__main__":

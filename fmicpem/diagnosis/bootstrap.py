@@ -119,6 +119,18 @@ class NoiseDraws:
         d = self.deviations[i]
         return None if d is None or not len(d) else np.sqrt(np.mean(d ** 2, axis=0))
 
+    def correct(self, i: int) -> None:
+        """Subtract ``bias[i]`` from ``fits[i]``'s parameters, then from its nuisance ones, within their
+        bounds, in place; ``fits[i].bias`` keeps what was subtracted from its own. Nothing for a random effect."""
+        fit, bias = self.fits[i], self.bias[i]
+        if bias is None:
+            return
+        own = len(fit.x)
+        x = np.clip(fit.x - bias[:own], fit.candidate.lower, fit.candidate.upper)
+        fit.bias, fit.x = fit.x - x, x
+        if fit.nuisance is not None and len(bias) > own:
+            fit.nuisance_x = np.clip(fit.nuisance_x - bias[own:], fit.nuisance.lower, fit.nuisance.upper)
+
     def at_least(self, i: int, sd: np.ndarray) -> None:
         """Scale the deviations of ``fits[i]``, column by column, so that each one's spread is at least
         ``sd`` (the least-squares standard deviations, where they are the wider: the reported interval's);

@@ -273,9 +273,9 @@ class Diagnosis:
     def _noise_bootstrap(self, workers: Workers, objective: Objective, selected: list[Fit], rows: list[dict],
                          fixed: Effects) -> NoiseDraws:
         """The selected least-squares effects' bias and spread over measurement noise (:mod:`.bootstrap`, its
-        draws on ``workers``): each smooth one's bias is subtracted from its parameters (and from its re-tuned
-        nuisance ones: :func:`_corrected`); the intervals, and the draws' deviations, are widened to the spread
-        where it is larger. ``rows``: their candidate rows."""
+        draws on ``workers``): each smooth one's bias is subtracted from its parameters and from its re-tuned
+        nuisance ones (:meth:`~.bootstrap.NoiseDraws.correct`); the intervals, and the draws' deviations, are
+        widened to the spread where it is larger. ``rows``: their candidate rows."""
         self.progress(f"bootstrap: {DRAWS} cut replays of the fitted model's record with new measurement noise")
         noise = NoiseBootstrap(objective, selected, fixed, self.study.settings.seed, DRAWS,
                                workers.simulated_residuals).run()
@@ -283,7 +283,7 @@ class Diagnosis:
         for i, f in enumerate(selected):
             spread = noise.spread(i)
             if spread is not None:
-                _corrected(f, noise.bias[i])
+                noise.correct(i)
                 f.noise_sd = spread[:len(f.x)]
                 f.interval = intervals(f, len(f.residual), n_eff[id(f)], at_least=f.noise_sd)
                 noise.at_least(i, standard_deviations(f, len(f.residual), n_eff[id(f)]))
@@ -521,15 +521,6 @@ def _candidate_row(row: dict, rank: int) -> dict:
 def _or_nan(values: np.ndarray | None, n: int) -> np.ndarray:
     return np.full(n, np.nan) if values is None else values
 
-
-def _corrected(fit: Fit, bias: np.ndarray) -> None:
-    """``fit`` with ``bias`` (its parameters', then its nuisance ones') subtracted, within their bounds;
-    ``fit.bias`` keeps what was subtracted from its own."""
-    own = len(fit.x)
-    x = np.clip(fit.x - bias[:own], fit.candidate.lower, fit.candidate.upper)
-    fit.bias, fit.x = fit.x - x, x
-    if fit.nuisance is not None and len(bias) > own:
-        fit.nuisance_x = np.clip(fit.nuisance_x - bias[own:], fit.nuisance.lower, fit.nuisance.upper)
 
 
 def _num(v: float) -> float | None:
