@@ -155,3 +155,27 @@ def test_a_study_file_error_names_file_and_field_through_the_cli(tmp_path, capsy
     bad.write_text(text.replace('chain = "sensor"\nartefact = "delay"', 'chain = "sensr"\nartefact = "delay"'))
     assert main(["evaluate", str(bad), "--theta", "nominal"]) == 2
     assert f"{bad}: theta[1].chain: no chain 'sensr'" in capsys.readouterr().err
+
+
+def test_diagnose_prints_the_verdict_each_selected_effect_and_the_reduction_intervals(monkeypatch, capsys):
+    """The text output of ``fmicpem diagnose`` (the diagnosis is a stand-in summary here; the engine is tested
+    in tests/test_diagnosis*.py): the verdict, each selected effect with its values, intervals and the bias
+    removed, the gap reduction's intervals in per cent, and any ambiguity."""
+    import fmicpem.diagnosis.engine as engine
+
+    summary = {"verdict": "significant gap: delay at chain:actuator",
+               "selected": [{"effect": "delay", "location": "chain:actuator", "delta_bic": -70022.84,
+                             "parameters": {"duration": {"value": 0.024986, "low": 0.024817, "high": 0.025155,
+                                                         "bias": 0.000197}}}],
+               "gap_reduction": {"interval": {"calibration": [0.8584, 0.8590], "validation": {"v.csv": [0.5342, 0.5347]}}},
+               "ambiguous": [{"candidates": ["delay at chain:actuator", "first_order at chain:actuator"],
+                              "reason": "the excitation cannot separate them"}]}
+    monkeypatch.setattr(engine, "diagnose", lambda *args, **kwargs: summary)
+    assert main(["diagnose", str(STUDY), "--measured", "run.csv", "--quiet"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines == [
+        "significant gap: delay at chain:actuator",
+        "  delay at chain:actuator: duration = 0.02499 [0.02482, 0.02516] (bias 0.000197 removed) "
+        "(delta BIC -70022.8)",
+        "  gap reduction, 95 % interval: calibration [85.8 %, 85.9 %]; validation v.csv [53.4 %, 53.5 %]",
+        "  ambiguous: delay at chain:actuator / first_order at chain:actuator: the excitation cannot separate them"]

@@ -218,8 +218,9 @@ def test_the_bias_of_a_chain_fed_the_denoised_command_is_found_and_removed(tmp_p
 
 
 def test_the_report_says_what_bias_was_removed():
-    from fmicpem.diagnosis.report import _parameters
+    from fmicpem.diagnosis.report import parameters_text
 
     corrected = {"omega": {"value": 12.57, "low": 12.5, "high": 12.64, "noise_sd": 0.03, "bias": -0.2862}}
-    assert _parameters(corrected) == "omega = 12.57 [12.5, 12.6] (bias -0.2862 removed)"
-    assert _parameters({"k": {"value": 1.08, "low": 1.07, "high": 1.09, "bias": 0.0}}) == "k = 1.08 [1.07, 1.09]"
+    assert parameters_text(corrected) == "omega = 12.57 [12.5, 12.64] (bias -0.2862 removed)"
+    assert parameters_text({"k": {"value": 1.08, "low": 1.07, "high": 1.09, "bias": 0.0}}) == "k = 1.08 [1.07, 1.09]"
+    assert parameters_text({"p": {"value": 0.1, "low": None, "high": None}}) == "p = 0.1"

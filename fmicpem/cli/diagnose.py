@@ -37,6 +37,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from fmicpem.diagnosis.engine import diagnose
+    from fmicpem.diagnosis.report import parameters_text
     from fmicpem.fmu import build_all
 
     build_all()
@@ -50,9 +51,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     print(summary["verdict"])
     for c in summary["selected"]:
-        values = ", ".join(f"{k} = {v['value']:.4g} [{_fmt(v['low'])}, {_fmt(v['high'])}]"
-                           for k, v in c["parameters"].items())
-        print(f"  {c['effect']} at {c['location']}: {values} (delta BIC {c['delta_bic']:.1f})")
+        print(f"  {c['effect']} at {c['location']}: {parameters_text(c['parameters'])} "
+              f"(delta BIC {c['delta_bic']:.1f})")
     intervals = (summary.get("gap_reduction") or {}).get("interval")
     if intervals:
         pairs = [("calibration", intervals.get("calibration")), ("held-out window", intervals.get("held_out_window")),
@@ -68,7 +68,3 @@ def run(args: argparse.Namespace) -> int:
     if args.out is not None:
         print(f"report: {args.out / 'report.html'}")
     return 0
-
-
-def _fmt(value: float | None) -> str:
-    return "?" if value is None else f"{value:.4g}"

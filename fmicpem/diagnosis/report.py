@@ -60,15 +60,16 @@ def _candidate_name(candidate: Mapping) -> str:
     return f"{candidate.get('effect', '?')} @ {candidate.get('location', '?')}"
 
 
-def _parameters(parameters: Mapping | None) -> str:
-    """``name = value [low, high]`` for each fitted parameter, and the bias removed from it if any."""
+def parameters_text(parameters: Mapping | None) -> str:
+    """``name = value [low, high]`` for each fitted parameter of a ``diagnosis.json`` candidate (4 significant
+    digits), and the bias removed from it if any (the report's and the CLI's line)."""
     def one(name: str, p: object) -> str:
         if not isinstance(p, Mapping):
             return f"{name} = {_number(p)}"
         bounds = [p.get("low"), p.get("high")]
         removed = f" (bias {_number(p['bias'])} removed)" if p.get("bias") else ""
-        return (f"{name} = {_number(p.get('value'))}" + ("" if bounds == [None, None] else f" {_interval(bounds)}")
-                + removed)
+        return (f"{name} = {_number(p.get('value'))}"
+                + ("" if bounds == [None, None] else f" {_interval(bounds, 4)}") + removed)
 
     return "; ".join(one(name, p) for name, p in (parameters or {}).items())
 
@@ -148,7 +149,7 @@ _INTERVALS_CAVEAT = ("<p>Intervals are 95 %. The selected effects fitted by leas
 
 
 def _candidate_rows(candidates: Sequence[Mapping]) -> list[list[str]]:
-    return [[_number(c.get("rank")), c.get("effect", "?"), c.get("location", "?"), _parameters(c.get("parameters")),
+    return [[_number(c.get("rank")), c.get("effect", "?"), c.get("location", "?"), parameters_text(c.get("parameters")),
              _number(c.get("score")), _number(c.get("delta_bic")), _percent(c.get("gap_removed")),
              _percent(c.get("validation_gap_removed")), c.get("note", "")] for c in candidates]
 
