@@ -522,7 +522,6 @@ def _or_nan(values: np.ndarray | None, n: int) -> np.ndarray:
     return np.full(n, np.nan) if values is None else values
 
 
-
 def _num(v: float) -> float | None:
     return None if not np.isfinite(v) else float(v)
 
