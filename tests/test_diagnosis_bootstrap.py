@@ -137,6 +137,16 @@ def test_a_fit_without_a_jacobian_is_not_spread(fitted):
         NoiseBootstrap(o, [fit], fit.effects, seed=7, draws=1)
 
 
+def test_a_closed_loop_that_does_not_run_through_gives_no_draws(fitted):
+    """The fitted model's own record cannot be made when its closed loop diverges (a negative stiffness):
+    no draws, no spread and no bias (the engine then says so in the record's notes)."""
+    o, fit = fitted
+    diverging = Effects([Effect("parameter", "component:Sigma2", {"k": -1e3})])
+    assert simulate(o.replayer, o.record, diverging) is None
+    draws = NoiseBootstrap(o, [fit], diverging, seed=7).run()
+    assert draws.used == 0 and draws.spread(0) is None and draws.bias[0] is None
+
+
 def test_a_secant_steps_away_from_the_upper_bound_and_a_missing_effect_is_named(fitted):
     from fmicpem.diagnosis.bootstrap import _moved, _swap
 

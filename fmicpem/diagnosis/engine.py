@@ -279,6 +279,11 @@ class Diagnosis:
         self.progress(f"bootstrap: {DRAWS} cut replays of the fitted model's record with new measurement noise")
         noise = NoiseBootstrap(objective, selected, fixed, self.study.settings.seed, DRAWS,
                                workers.simulated_residuals).run()
+        if not noise.used:
+            self.record.notes.append("no bootstrap: the closed loop with the selected effects, or its replays, did "
+                                     "not run through; their intervals are the least-squares ones (too narrow on "
+                                     "noisy records) and they are not corrected for bias")
+            self.progress(self.record.notes[-1])
         n_eff = {id(r["fit"]): r["n_eff"] for r in rows}
         for i, f in enumerate(selected):
             spread = noise.spread(i)
