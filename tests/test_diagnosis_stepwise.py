@@ -14,14 +14,15 @@ import pytest
 from fmicpem.diagnosis.calibrate import Fit, Objective, calibrate
 from fmicpem.diagnosis.candidates import library
 from fmicpem.diagnosis.effects import Effects
-from fmicpem.diagnosis.engine import Diagnosis, _ClosedLoopGap, _HeldOut, _lengths
+from fmicpem.diagnosis.engine import Diagnosis
+from fmicpem.diagnosis.heldout import ClosedLoopGap, HeldOut, sample_lengths
 from fmicpem.diagnosis.events import drift_fits
 from fmicpem.diagnosis.records import read_record
 from fmicpem.diagnosis.replay import Replayer, error_scales
 from fmicpem.diagnosis.report import write_report
 from fmicpem.diagnosis.setup import read_setup
 from fmicpem.diagnosis.stepwise import Backward, Trial, choose, close_to_best
-from fmicpem.diagnosis.synthetic import _study, case
+from fmicpem.diagnosis.synthetic import case
 from fmicpem.fmu import build_all
 
 
@@ -91,15 +92,15 @@ def setting(tmp_path_factory):
     def make(name: str):
         c = dataclasses.replace(case(name), duration=12.0, noise=0.01)
         cal, val = c.records(tmp_path_factory.mktemp(name))
-        study = _study(str(c.study))
+        study = c.load_study()
         setup = read_setup(study)
         rep = Replayer(study, setup)
         read = lambda p: read_record(p, setup.channels, study.settings.dt, setup.time_column, rep.inputs)  # noqa: E731
         record, validation = read(cal), read(val)
         sc = error_scales(rep, record)
         objective = Objective(rep, record, sc)
-        held = [_HeldOut(rep, validation, sc, None)]
-        lengths = _lengths(record, rep.compared, None)
+        held = [HeldOut(rep, validation, sc, None)]
+        lengths = sample_lengths(record, rep.compared, None)
         return objective, Backward(objective, held, Diagnosis._row, lengths)
 
     return make
@@ -144,7 +145,7 @@ def test_a_candidate_that_raises_the_closed_loop_gap_is_refused(setting):
     chosen."""
     objective, _ = setting("actuator_delay")
     rep, record = objective.replayer, objective.record
-    closed = _ClosedLoopGap(rep, record, None)
+    closed = ClosedLoopGap(rep, record, None)
     gap0 = closed.of(rep.closed_loop(record))
     delay = _fit("delay", "chain:actuator", objective)
     doubled = dataclasses.replace(delay, x=np.array([2.0]), candidate=dataclasses.replace(

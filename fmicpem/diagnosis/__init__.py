@@ -1,6 +1,16 @@
 """Sim-to-real gap diagnosis: where measured test records and the co-simulated model differ, which unmodelled
 effect explains it, and how far the gap shrinks once that effect is modelled.
 
-Data flow: measured records (:mod:`.records`) -> replays of the model with candidate effects (:mod:`.effects`,
-:mod:`.replay`) -> localisation (:mod:`.localise`) -> candidate calibration and selection -> report.
+Data flow, one module per step (:mod:`.engine` runs them in this order):
+
+- in: the study's ``[diagnosis]`` table (:mod:`.setup`) and the measured records (:mod:`.records`);
+- the model on a record, with or without effects (:mod:`.effects`, :mod:`.replay`);
+- where: the gap per channel, window, frequency, interface and power bond (:mod:`.localise`);
+- which effect: the candidates (:mod:`.candidates`), calibrated (:mod:`.calibrate`; random ones in
+  :mod:`.events`; on workers, :mod:`.parallel`), judged on the closed loop and on held-out data
+  (:mod:`.heldout`), selected and pruned (:mod:`.stepwise`);
+- how far, and how sure: bias and intervals from a parametric bootstrap (:mod:`.bootstrap`);
+- out: ``diagnosis.json``, figures and the HTML report (:mod:`.output`, :mod:`.figures`, :mod:`.report`).
+
+:mod:`.synthetic` makes records with a withheld effect and scores diagnoses of them (the validation suite).
 """

@@ -45,7 +45,6 @@ Decision rules (all stated in the report):
 from __future__ import annotations
 
 import dataclasses
-import pickle
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -59,12 +58,13 @@ from fmicpem.diagnosis.calibrate import (Fit, Objective, calibrate, delta_bic, e
 from fmicpem.diagnosis.candidates import Library, library, places
 from fmicpem.diagnosis.effects import Effects
 from fmicpem.diagnosis.events import LossProcess, drift_fits, signal_loss_fits
+from fmicpem.diagnosis.heldout import ClosedLoopGap, HeldOut, closed_loop_gaps, mean_gap, sample_lengths
 from fmicpem.diagnosis.output import localisation
 from fmicpem.diagnosis.parallel import Workers
 from fmicpem.diagnosis.records import Record, read_record
-from fmicpem.diagnosis.replay import Prediction, Replayer, error_scales, residuals
+from fmicpem.diagnosis.replay import Prediction, Replayer, error_scales
 from fmicpem.diagnosis.setup import DiagnosisSetup, read_setup
-from fmicpem.diagnosis.stepwise import BIC_MARGIN, HELD_OUT_TIE, Backward, choose, close_to_best, realise_held
+from fmicpem.diagnosis.stepwise import BIC_MARGIN, HELD_OUT_TIE, Backward, realise_held
 from fmicpem.study import Study, load_study
 
 COLLINEAR = 0.98
@@ -131,11 +131,11 @@ class Diagnosis:
         before = {r.key: rep.closed_loop(r) for r in [record, *self.validation]}
         objective = Objective(rep, record, sc, cal_mask)
         self._cut_base = objective.base
-        held = [_HeldOut(rep, v, sc, None) for v in self.validation] or [_HeldOut(rep, record, sc, held_mask,
+        held = [HeldOut(rep, v, sc, None) for v in self.validation] or [HeldOut(rep, record, sc, held_mask,
                                                                                     objective.base)]
         for h in held:  # the model as given: its closed-loop replays are already there
             h.remember(Effects(), h.rss_of(before[h.record.key]))
-        closed = _ClosedLoopGap(rep, record, cal_mask)
+        closed = ClosedLoopGap(rep, record, cal_mask)
         gap_now = gap_nominal = closed.of(before[record.key])
         refused: list[dict] = []
         lib = library(rep, record)
@@ -148,7 +148,7 @@ class Diagnosis:
         fixed = Effects()
         rss_now = objective.rss(fixed)
         held_now = held_start = sum(h.rss(fixed) for h in held)
-        lengths = _lengths(record, rep.compared, cal_mask)
+        lengths = sample_lengths(record, rep.compared, cal_mask)
         stalled = 0  # passes in a row that ended without a choice
         tried: set[tuple[str, str]] = set()  # calibrated since the last selection without being chosen
         with Workers(objective, self.workers, self.executor, held) as workers:
@@ -304,12 +304,12 @@ class Diagnosis:
             masks = {"calibration" if r is self.record else r.key: None}
             if r is self.record and held_mask is not None:
                 masks["held_out_window"] = held_mask
-            before = {k: _total(_gaps(r, predictions[(r.key, "before")], rep.compared, m)) for k, m in masks.items()}
+            before = {k: mean_gap(closed_loop_gaps(r, predictions[(r.key, "before")], rep.compared, m)) for k, m in masks.items()}
             values: dict[str, list[float]] = {k: [] for k in masks}
             try:
                 for p in draw_predictions(rep, r, realised[r.key], predictions[(r.key, "after")], noise):
                     for k, m in masks.items():
-                        values[k].append(1 - _total(_gaps(r, p, rep.compared, m)) / before[k])
+                        values[k].append(1 - mean_gap(closed_loop_gaps(r, p, rep.compared, m)) / before[k])
             except ValueError as error:  # the reduction itself stands; only its interval is missing
                 values = {k: [] for k in masks}
                 r.notes.append(f"no interval on the gap reduction of {r.name}: {error}")
@@ -320,7 +320,7 @@ class Diagnosis:
         return out
 
     @staticmethod
-    def _row(f: Fit, held: list[_HeldOut], rss_now: float, held_now: float, n_eff: float) -> dict:
+    def _row(f: Fit, held: list[HeldOut], rss_now: float, held_now: float, n_eff: float) -> dict:
         """A calibrated candidate's statistics: delta BIC, held-out error ratio, share of the gap removed."""
         if f.realisation is None:
             f.interval = intervals(f, len(f.residual), n_eff)
@@ -333,12 +333,12 @@ class Diagnosis:
     def _summary(self, lib: Library, rounds: list[list[dict]], chosen_rows: list[dict], ambiguous: list[dict],
                  refused: list[dict], predictions: dict, held_mask: np.ndarray | None) -> dict:
         """The JSON-able summary; ``chosen_rows``: the selected effects' contribution rows, best first;
-        ``refused``: the candidates the closed-loop check refused (:meth:`_ClosedLoopGap.confirm`)."""
+        ``refused``: the candidates the closed-loop check refused (:meth:`ClosedLoopGap.confirm`)."""
         rep, record = self.replayer, self.record
         records = [record, *self.validation]
 
         def gaps(r: Record, which: str, mask: np.ndarray | None = None) -> dict:
-            return _gaps(r, predictions[(r.key, which)], rep.compared, mask)
+            return closed_loop_gaps(r, predictions[(r.key, which)], rep.compared, mask)
 
         gap_before = gaps(record, "before")
         candidates = [_candidate_row(row, rank) for rank, row in enumerate(rounds[0], start=1)] if rounds else []
@@ -348,7 +348,7 @@ class Diagnosis:
             "study": str(self.study.path), "measured": str(record.path),
             "validate": [v.key for v in self.validation],
             "inputs": rep.inputs, "compared": rep.compared, "notes": [n for r in records for n in r.notes],
-            "gap_before": gap_before, "gap_before_total": _total(gap_before),
+            "gap_before": gap_before, "gap_before_total": mean_gap(gap_before),
             "gap_before_validation": {v.key: gaps(v, "before") for v in self.validation},
             "localisation": localisation(rep, record, predictions[(record.key, "before")], self._cut_base),
             "candidates": candidates, "selected": chosen, "ambiguous": ambiguous,
@@ -358,11 +358,11 @@ class Diagnosis:
         if selected:
             after = {"calibration": gaps(record, "after"),
                      "validation": {v.key: gaps(v, "after") for v in self.validation}}
-            reduction = {"calibration": 1 - _total(after["calibration"]) / _total(gap_before),
-                         "validation": {v.key: 1 - _total(after["validation"][v.key]) / _total(gaps(v, "before"))
+            reduction = {"calibration": 1 - mean_gap(after["calibration"]) / mean_gap(gap_before),
+                         "validation": {v.key: 1 - mean_gap(after["validation"][v.key]) / mean_gap(gaps(v, "before"))
                                         for v in self.validation}}
             if held_mask is not None:
-                reduction["held_out_window"] = 1 - _total(gaps(record, "after", held_mask)) / _total(
+                reduction["held_out_window"] = 1 - mean_gap(gaps(record, "after", held_mask)) / mean_gap(
                     gaps(record, "before", held_mask))
             out["gap_after"], out["gap_reduction"] = after, reduction
             names = " + ".join(f.candidate.label for f in selected)
@@ -380,130 +380,6 @@ class Diagnosis:
                 f"{100 * HELD_OUT_GAIN:g} %; best by BIC: {best['fit'].candidate.label}, delta BIC "
                 f"{best['delta_bic']:.1f}, held-out error ratio {best['held_out']:.3f})" if best else "")
         return out
-
-
-class _ClosedLoopGap:
-    """The closed-loop gap of the model with effects on the calibration samples (``mask``; all when None) of
-    ``record``: the mean gamma^2 of the compared signals (the figure the verdict reports), infinite when the
-    run did not produce a measured sample (a failed or diverged co-simulation)."""
-
-    def __init__(self, replayer: Replayer, record: Record, mask: np.ndarray | None):
-        self.replayer, self.record, self.mask = replayer, record, mask
-
-    def of(self, prediction: Prediction) -> float:
-        keep = slice(None) if self.mask is None else self.mask
-        signals = self.record.signals
-        if any((np.isfinite(signals[s][keep]) & ~np.isfinite(prediction[s][keep])).any()
-               for s in self.replayer.compared):
-            return float("inf")
-        return _total(_gaps(self.record, prediction, self.replayer.compared, self.mask))
-
-    def confirm(self, significant: list[dict], fixed: Effects, gap_now: float, refused: list[dict],
-                progress: Progress) -> tuple[dict | None, list[dict], float]:
-        """The close-call choice (:func:`~.stepwise.choose`) among ``significant`` that lowers the closed-loop
-        gap of ``fixed`` (``gap_now``), its close calls and its gap; a choice that does not is appended to
-        ``refused`` and the choice is made again among the rest. (None, [], gap_now) when none is left."""
-        rows = list(significant)
-        while rows:
-            close = close_to_best(rows)
-            chosen = choose(close)
-            fit = chosen["fit"]
-            try:
-                gap, failure = self.of(self.replayer.closed_loop(self.record, fixed + fit.effects)), ""
-            except Exception as error:  # noqa: BLE001 - any failure of the run refuses the candidate
-                gap, failure = float("inf"), f"the closed-loop run fails ({type(error).__name__}: {error})"
-            if gap < gap_now:
-                return chosen, close, gap
-            reason = failure or (f"it fits the cut replay (delta BIC {chosen['delta_bic']:.1f}) but raises the "
-                                 f"closed-loop gap from {gap_now:.4g} to {gap:.4g}")
-            refused.append({"effect": fit.candidate.kind, "location": fit.candidate.location,
-                            "label": fit.candidate.label, "gap_before": gap_now,
-                            "gap_after": gap if np.isfinite(gap) else None, "reason": reason})
-            progress(f"refused {fit.candidate.label}: {reason}")
-            rows.remove(chosen)
-        return None, [], gap_now
-
-
-def _gaps(record: Record, prediction: Prediction, signals: list[str], mask: np.ndarray | None) -> dict:
-    """Per-signal gaps (:func:`~.localise.channel_gaps`) of ``prediction`` against ``record`` on the samples
-    of ``mask`` (all when None)."""
-    from fmicpem.diagnosis.localise import channel_gaps
-
-    keep = slice(None) if mask is None else mask
-    return channel_gaps(record.time[keep], {s: record.signals[s][keep] for s in signals},
-                        {s: prediction[s][keep] for s in signals})
-
-
-def _total(gaps: dict) -> float:
-    """The mean gamma^2 of per-signal gaps (:func:`~.localise.channel_gaps`)."""
-    return float(np.mean([v["gamma2"] for v in gaps.values()]))
-
-
-class _HeldOut:
-    """The held-out error of the model with effects: the RSS of the closed-loop replay's residuals on a
-    held-out record (or on the held-out samples of the calibration record), in the objective's units (the
-    error scales of the cut replay). Closed loop, because effects that the cut replay cannot tell apart can
-    act differently on the test: a quantiser at the end of a chain feeds the loop, one in the logger of the
-    chain's received value does not. Random effects are realised on the cut replay (:attr:`base`). Errors are
-    kept per set of effects (:meth:`knows`, :meth:`remember`), so one computed on a worker is not re-run."""
-
-    def __init__(self, replayer: Replayer, record: Record, sc: dict[str, float], mask: np.ndarray | None,
-                 base: Prediction | None = None):
-        self.replayer, self.record, self.scales, self.mask = replayer, record, sc, mask
-        self.base = base if base is not None else replayer.cut(record)
-        self.fixed = Effects()  # the effects selected so far, realised on this record
-        self._known: dict[bytes, float] = {}
-
-    def __getstate__(self) -> dict:  # a worker needs the record, not what the driver has computed
-        return dict(self.__dict__, _known={})
-
-    def prediction(self, effects: Effects) -> Prediction:
-        """The cut replay with ``effects`` (where random effects are realised)."""
-        return self.replayer.cut(self.record, effects, self.base) if effects.items else self.base
-
-    def with_fit(self, fit: Fit) -> Effects:
-        """The selected effects plus ``fit``'s, a random one realised anew on this record (once per fit and
-        set of selected effects: the realisation is kept in ``fit.realised``)."""
-        if fit.realise is None:
-            return self.fixed + fit.effects
-        key = (self.record.token, self._key(self.fixed))
-        if key not in fit.realised:
-            fit.realised[key] = fit.realise(self.record, self.prediction(self.fixed), self.mask)
-        return self.fixed + fit.realised[key]
-
-    def closed_rss(self, effects: Effects) -> float:
-        """The closed-loop RSS with ``effects`` (infinite when the run fails)."""
-        try:
-            prediction = self.replayer.closed_loop(self.record, effects)
-        except Exception:  # noqa: BLE001 - a failed run explains nothing
-            return float("inf")
-        return self.rss_of(prediction)
-
-    def rss_of(self, prediction: Prediction) -> float:
-        """The RSS of a closed-loop ``prediction`` of this record on the held-out samples."""
-        r = residuals(self.record, prediction, self.replayer.compared, self.scales, self.mask)
-        return float(r @ r)
-
-    @staticmethod
-    def _key(effects: Effects) -> bytes:
-        return pickle.dumps(effects.items)
-
-    def knows(self, effects: Effects) -> bool:
-        return self._key(effects) in self._known
-
-    def remember(self, effects: Effects, rss: float) -> None:
-        self._known[self._key(effects)] = rss
-
-    def rss(self, effects: Effects) -> float:
-        """:meth:`closed_rss`, computed once per set of effects."""
-        key = self._key(effects)
-        if key not in self._known:
-            self._known[key] = self.closed_rss(effects)
-        return self._known[key]
-
-
-def _lengths(record: Record, signals: list[str], mask: np.ndarray | None) -> list[int]:
-    return [int((np.isfinite(record.signals[s]) & (True if mask is None else mask)).sum()) for s in signals]
 
 
 def _candidate_row(row: dict, rank: int) -> dict:
@@ -579,7 +455,7 @@ def gap_with(study: Study | str | Path, record: str | Path, effects: Effects,
     rep = Replayer(study, setup)
     rec = read_record(record, setup.channels, study.settings.dt, setup.time_column, rep.inputs)
     p = rep.closed_loop(rec, effects)
-    g = _gaps(rec, p, rep.compared, None)
+    g = closed_loop_gaps(rec, p, rep.compared, None)
     out = {s: v["gamma2"] for s, v in g.items()}
-    out["total"] = _total(g)
+    out["total"] = mean_gap(g)
     return out

@@ -31,7 +31,7 @@ from fmicpem.diagnosis.events import simulate_loss
 from fmicpem.execution.backends import close_dask, dask_client, is_dask, spawned_pool, unknown_executor
 
 _OBJECTIVE: Objective | None = None
-_HELD: Sequence = ()  # the engine's held-out records (engine._HeldOut)
+_HELD: Sequence = ()  # the engine's held-out records (heldout.HeldOut)
 _DIGEST: str | None = None  # of the pickled objective a Dask worker holds
 
 
@@ -124,7 +124,7 @@ class Workers:
 
     def errors(self, wanted: Sequence[tuple[int, Effects]]) -> None:
         """Compute the closed-loop held-out errors ``(held-out index, effects)`` that the held-out records
-        do not know yet, and have them remember the results (:meth:`engine._HeldOut.remember`)."""
+        do not know yet, and have them remember the results (:meth:`.heldout.HeldOut.remember`)."""
         todo = list({pickle.dumps((i, e.items)): (i, e) for i, e in wanted if not self.held[i].knows(e)}.values())
         for (i, effects), rss in zip(todo, self._map("error", todo, None)):
             self.held[i].remember(effects, rss)

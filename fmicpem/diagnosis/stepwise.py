@@ -100,7 +100,7 @@ class Trial:
 
 
 def realise_held(held: Sequence, fits: Sequence[Fit]) -> float:
-    """Set the effects of every held-out record (the engine's ``_HeldOut``) to ``fits``, random ones realised
+    """Set the effects of every held-out record (:class:`.heldout.HeldOut`) to ``fits``, random ones realised
     there; their total RSS."""
     for h in held:
         h.fixed = Effects()
