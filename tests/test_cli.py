@@ -167,7 +167,8 @@ def test_diagnose_prints_the_verdict_each_selected_effect_and_the_reduction_inte
                "selected": [{"effect": "delay", "location": "chain:actuator", "delta_bic": -70022.84,
                              "parameters": {"duration": {"value": 0.024986, "low": 0.024817, "high": 0.025155,
                                                          "bias": 0.000197}}}],
-               "gap_reduction": {"interval": {"calibration": [0.8584, 0.8590], "validation": {"v.csv": [0.5342, 0.5347]}}},
+               "gap_reduction": {"interval": {"calibration": [0.8584, 0.8590],
+                                              "validation": {"v.csv": [0.5342, 0.5347]}}},
                "ambiguous": [{"candidates": ["delay at chain:actuator", "first_order at chain:actuator"],
                               "reason": "the excitation cannot separate them"}]}
     monkeypatch.setattr(engine, "diagnose", lambda *args, **kwargs: summary)

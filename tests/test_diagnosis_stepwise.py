@@ -14,9 +14,9 @@ import pytest
 from fmicpem.diagnosis.calibrate import Fit, Objective, calibrate
 from fmicpem.diagnosis.candidates import library
 from fmicpem.diagnosis.effects import Effects
-from fmicpem.diagnosis.engine import Diagnosis
-from fmicpem.diagnosis.heldout import ClosedLoopGap, HeldOut, sample_lengths
 from fmicpem.diagnosis.events import drift_fits
+from fmicpem.diagnosis.forward import ambiguities, statistics_row
+from fmicpem.diagnosis.heldout import ClosedLoopGap, HeldOut, sample_lengths
 from fmicpem.diagnosis.records import read_record
 from fmicpem.diagnosis.replay import Replayer, error_scales
 from fmicpem.diagnosis.report import write_report
@@ -39,7 +39,6 @@ def test_the_ambiguity_reason_names_what_separates_two_close_calls():
     far from it is separated by the closed loop; one with a tied held-out error is not separable by this
     excitation; an orthogonal one with a distinct held-out error was decided by the held-out error."""
     from fmicpem.diagnosis.effects import Effect
-    from fmicpem.diagnosis.engine import _ambiguities
 
     signature = {"a": np.array([1.0, 2.0, 0.0]), "b": np.array([2.0, 4.0, 0.0]), "c": np.array([0.0, 0.0, 3.0])}
     objective = SimpleNamespace(residuals=lambda effects: sum((signature[e.kind] for e in effects.items),
@@ -51,8 +50,8 @@ def test_the_ambiguity_reason_names_what_separates_two_close_calls():
         return {"fit": fit, "held_out": held_out, "delta_bic": -100.0}
 
     chosen = row("a", 0.5)
-    reasons = [a["reason"] for a in _ambiguities(chosen, [chosen, row("b", 0.9), row("b", 0.505), row("c", 0.9)],
-                                                 objective, Effects())]
+    reasons = [a["reason"] for a in ambiguities(chosen, [chosen, row("b", 0.9), row("b", 0.505), row("c", 0.9)],
+                                                objective, Effects())]
     assert (reasons[0].startswith("the cut replay cannot separate them")
             and "held-out error does: 0.5 vs 0.9" in reasons[0])
     assert reasons[1].startswith("the excitation cannot separate them: their held-out errors are 0.5 vs 0.505")
@@ -101,7 +100,7 @@ def setting(tmp_path_factory):
         objective = Objective(rep, record, sc)
         held = [HeldOut(rep, validation, sc, None)]
         lengths = sample_lengths(record, rep.compared, None)
-        return objective, Backward(objective, held, Diagnosis._row, lengths)
+        return objective, Backward(objective, held, statistics_row, lengths)
 
     return make
 

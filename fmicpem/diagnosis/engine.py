@@ -2,7 +2,8 @@
 selected effects (greedy, with a stopping rule) -> their intervals -> gap after, on the calibration and
 validation records.
 
-Decision rules (all stated in the report):
+Decision rules (all stated in the report; the forward search is :mod:`.forward`, backward elimination
+:mod:`.stepwise`, where their constants are):
 
 - a candidate is *significant* when its BIC (on the effective sample size, :mod:`.calibrate`) is lower than
   the model's without it by more than ``BIC_MARGIN`` (10: "very strong" on Kass and Raftery's scale) and it
@@ -44,7 +45,6 @@ Decision rules (all stated in the report):
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -53,25 +53,19 @@ from pathlib import Path
 import numpy as np
 
 from fmicpem.diagnosis.bootstrap import DRAWS, STREAM, NoiseBootstrap, NoiseDraws, bootstrapped, draw_predictions
-from fmicpem.diagnosis.calibrate import (Fit, Objective, calibrate, delta_bic, effective_size, intervals,
-                                        standard_deviations)
-from fmicpem.diagnosis.candidates import Library, library, places
+from fmicpem.diagnosis.calibrate import Fit, Objective, intervals, standard_deviations
+from fmicpem.diagnosis.candidates import Library, library
 from fmicpem.diagnosis.effects import Effects
-from fmicpem.diagnosis.events import LossProcess, drift_fits, signal_loss_fits
+from fmicpem.diagnosis.events import LossProcess
+from fmicpem.diagnosis.forward import HELD_OUT_GAIN, ForwardSearch, statistics_row
 from fmicpem.diagnosis.heldout import ClosedLoopGap, HeldOut, closed_loop_gaps, mean_gap, sample_lengths
 from fmicpem.diagnosis.output import localisation
 from fmicpem.diagnosis.parallel import Workers
 from fmicpem.diagnosis.records import Record, read_record
 from fmicpem.diagnosis.replay import Prediction, Replayer, error_scales
 from fmicpem.diagnosis.setup import DiagnosisSetup, read_setup
-from fmicpem.diagnosis.stepwise import BIC_MARGIN, HELD_OUT_TIE, Backward, realise_held
+from fmicpem.diagnosis.stepwise import BIC_MARGIN, Backward, realise_held
 from fmicpem.study import Study, load_study
-
-COLLINEAR = 0.98
-HELD_OUT_GAIN = 0.05
-MAX_EFFECTS = 3
-SHORTLIST = (8, 4)  # candidates calibrated after screening, in the first and in later selection rounds
-FURTHER_SHORTLISTS = 2  # shortlists calibrated after a pass that ended without a choice (see the docstring)
 
 Progress = Callable[[str], None]
 
@@ -137,94 +131,15 @@ class Diagnosis:
             h.remember(Effects(), h.rss_of(before[h.record.key]))
         closed = ClosedLoopGap(rep, record, cal_mask)
         gap_now = gap_nominal = closed.of(before[record.key])
-        refused: list[dict] = []
         lib = library(rep, record)
         self.progress(f"screening {len(lib.candidates)} candidate effects")
-        selected: list[Fit] = []
-        rounds: list[list[dict]] = []
-        first_fits: list[Fit] = []
-        ambiguous: list[dict] = []
-        forward_rows: list[dict] = []  # each selected effect's row on top of those selected before it
-        fixed = Effects()
-        rss_now = objective.rss(fixed)
-        held_now = held_start = sum(h.rss(fixed) for h in held)
+        rss_now = objective.rss(Effects())
+        held_now = sum(h.rss(Effects()) for h in held)
         lengths = sample_lengths(record, rep.compared, cal_mask)
-        stalled = 0  # passes in a row that ended without a choice
-        tried: set[tuple[str, str]] = set()  # calibrated since the last selection without being chosen
         with Workers(objective, self.workers, self.executor, held) as workers:
-            while len(selected) < MAX_EFFECTS:
-                taken = {(f.candidate.kind, f.candidate.location) for f in selected} | {
-                    (r["effect"], r["location"]) for r in refused} | tried
-                pool = [c for c in lib.candidates if (c.kind, c.location) not in taken]
-                costs = workers.screen(pool, fixed, rss_now)
-                screened = sorted(((cost, i, c) for i, (cost, c) in enumerate(zip(costs, pool))), key=lambda x: x[:2])
-                shortlist = [c for _, _, c in screened[:SHORTLIST[bool(selected)]]]
-                self.progress(f"round {len(rounds) + 1}: calibrating {', '.join(c.label for c in shortlist)}")
-                nuisance = lib.nuisance
-                if nuisance is not None:  # the reference: the nuisance parameters re-tuned alone
-                    alone = calibrate(nuisance, objective, fixed)
-                    if alone.rss < rss_now:
-                        nuisance = dataclasses.replace(nuisance, identity=tuple(alone.x), starts=(tuple(alone.x),))
-                        rss_now, held_now = alone.rss, sum(h.rss(h.fixed + alone.effects) for h in held)
-                fits = workers.calibrate(shortlist, fixed, nuisance)
-                if "signal_loss" in self.setup.kinds:
-                    fits += signal_loss_fits(objective, fixed, [p for p, _ in places(rep)
-                                                                if ("signal_loss", p) not in taken])
-                best = min(fits, key=lambda f: f.rss)
-                n_eff = effective_size(best.residual, lengths)
-                workers.errors([(i, h.with_fit(f)) for f in fits for i, h in enumerate(held)])
-                rows = [self._row(f, held, rss_now, held_now, n_eff) for f in fits]
-                rows.sort(key=lambda r: r["delta_bic"])
-                rounds.append(rows)
-                if not selected:
-                    first_fits += fits
-                refused_before = len(refused)
-
-                def is_significant(r: dict) -> bool:
-                    return r["delta_bic"] < -BIC_MARGIN and r["held_out"] < 1 - HELD_OUT_GAIN * held_start / held_now
-
-                significant = [r for r in rows if is_significant(r)]
-                chosen, close, gap = closed.confirm(significant, fixed, gap_now, refused, self.progress)
-                if chosen is None and "drift" in self.setup.kinds:  # a drift only for what nothing else explains
-                    found = drift_fits(objective, fixed, [p for p, _ in places(rep) if ("drift", p) not in taken])
-                    workers.errors([(i, h.with_fit(f)) for f in found for i, h in enumerate(held)])
-                    drifts = [self._row(f, held, rss_now, held_now, n_eff) for f in found]
-                    rows += drifts
-                    rows.sort(key=lambda r: r["delta_bic"])
-                    chosen, close, gap = closed.confirm([r for r in drifts if is_significant(r)], fixed, gap_now,
-                                                        refused, self.progress)
-                promising = len(refused) > refused_before or (
-                    not selected and any(r["delta_bic"] < -BIC_MARGIN for r in rows))
-                if chosen is None and promising and stalled < FURTHER_SHORTLISTS:
-                    stalled += 1  # the next shortlist, without the candidates tried or refused
-                    tried |= {(r["fit"].candidate.kind, r["fit"].candidate.location) for r in rows}
-                    continue
-                if chosen is None:
-                    break
-                stalled, gap_now, tried = 0, gap, set()
-                ambiguous += _ambiguities(chosen, close, objective, fixed)
-                selected.append(chosen["fit"])
-                forward_rows.append(chosen)
-                fixed = fixed + chosen["fit"].effects
-                for h in held:
-                    h.fixed = h.with_fit(chosen["fit"])
-                if chosen["fit"].nuisance_x is not None:
-                    x = tuple(float(v) for v in chosen["fit"].nuisance_x)
-                    lib.nuisance = dataclasses.replace(lib.nuisance, identity=x, starts=(x,))
-                rss_now, held_now = chosen["fit"].rss, sum(h.rss(h.fixed) for h in held)
-                self.progress(f"selected {chosen['fit'].candidate.label} (delta BIC {chosen['delta_bic']:.1f})")
-            forward = [f.candidate.label for f in selected]
-            chosen_rows, pruned = [], []
-            if selected:
-                self.progress(f"backward elimination of {' + '.join(forward)}")
-                forward_fits, forward_fixed = list(selected), fixed
-                backward = Backward(objective, held, self._row, lengths)
-                selected, chosen_rows, pruned = backward.run(selected)
-                fixed = sum((f.effects for f in selected), Effects())
-                if pruned and closed.of(rep.closed_loop(record, fixed)) >= gap_nominal:
-                    self.progress("the pruned set does not lower the closed-loop gap: the forward selection is kept")
-                    selected, fixed, pruned, chosen_rows = forward_fits, forward_fixed, [], forward_rows
-                    realise_held(held, selected)
+            search = ForwardSearch(objective, held, closed, lib, workers, lengths, self.setup.kinds, rss_now, held_now,
+                                   gap_now, self.progress).run()
+            selected, fixed, chosen_rows, pruned = self._backward(search, lengths, gap_nominal)
             for f in selected:
                 if f.candidate.kind == "signal_loss":
                     self._estimate_loss(workers, f, sum((g.effects for g in selected if g is not f), Effects()))
@@ -239,7 +154,8 @@ class Diagnosis:
         realised = {record.key: fixed} | ({h.record.key: h.fixed for h in held} if self.validation else {})
         after = {r.key: rep.closed_loop(r, realised[r.key]) for r in [record, *self.validation]} if selected else {}
         predictions = {(k, "before"): v for k, v in before.items()} | {(k, "after"): v for k, v in after.items()}
-        summary = self._summary(lib, rounds, chosen_rows, ambiguous, refused, predictions, held_mask)
+        summary = self._summary(lib, search.rounds, chosen_rows, search.ambiguous, search.refused, predictions,
+                                held_mask)
         if noise is not None and noise.used:
             self.progress("carrying the parameters' spread to the gap reductions")
             started_reduction = time.perf_counter()
@@ -248,11 +164,29 @@ class Diagnosis:
             bootstrap_s += time.perf_counter() - started_reduction
         summary["bootstrap"] = None if noise is None else {"draws": noise.draws, "used": noise.used,
                                                            "seed": noise.seed, "stream": STREAM}
-        summary["forward"], summary["pruned"] = forward, pruned
+        summary["forward"], summary["pruned"] = [f.candidate.label for f in search.selected], pruned
         summary["timings"] = {"total_s": time.perf_counter() - started, "evaluations": objective.evaluations,
                               "bootstrap_s": bootstrap_s}
-        return DiagnosisResult(summary, selected, first_fits, predictions, [record, *self.validation], self.setup,
-                               rep, held_mask)
+        return DiagnosisResult(summary, selected, search.first_fits, predictions, [record, *self.validation],
+                               self.setup, rep, held_mask)
+
+    def _backward(self, search: ForwardSearch, lengths: list[int], gap_nominal: float
+                  ) -> tuple[list[Fit], Effects, list[dict], list[dict]]:
+        """Backward elimination of the forward selection (:class:`~.stepwise.Backward`): the effects kept,
+        their sum, their contribution rows (best first) and the pruned ones. The forward selection stays
+        unpruned when the pruned set does not lower the closed-loop gap of the model as given
+        (``gap_nominal``)."""
+        if not search.selected:
+            return [], search.fixed, [], []
+        self.progress(f"backward elimination of {' + '.join(f.candidate.label for f in search.selected)}")
+        forward_fits = list(search.selected)
+        selected, rows, pruned = Backward(search.objective, search.held, statistics_row, lengths).run(search.selected)
+        fixed = sum((f.effects for f in selected), Effects())
+        if pruned and search.closed.of(self.replayer.closed_loop(self.record, fixed)) >= gap_nominal:
+            self.progress("the pruned set does not lower the closed-loop gap: the forward selection is kept")
+            realise_held(search.held, forward_fits)
+            return forward_fits, search.fixed, search.forward_rows, []
+        return selected, fixed, rows, pruned
 
     def _estimate_loss(self, workers: Workers, fit: Fit, others: Effects) -> None:
         """The loss process behind a selected signal loss (:class:`~.events.LossProcess`, its simulations on
@@ -304,7 +238,8 @@ class Diagnosis:
             masks = {"calibration" if r is self.record else r.key: None}
             if r is self.record and held_mask is not None:
                 masks["held_out_window"] = held_mask
-            before = {k: mean_gap(closed_loop_gaps(r, predictions[(r.key, "before")], rep.compared, m)) for k, m in masks.items()}
+            before = {k: mean_gap(closed_loop_gaps(r, predictions[(r.key, "before")], rep.compared, m))
+                      for k, m in masks.items()}
             values: dict[str, list[float]] = {k: [] for k in masks}
             try:
                 for p in draw_predictions(rep, r, realised[r.key], predictions[(r.key, "after")], noise):
@@ -318,16 +253,6 @@ class Diagnosis:
                 bounds = [float(np.percentile(v, 2.5)), float(np.percentile(v, 97.5))] if v else None
                 (out if r is self.record else out["validation"])[k] = bounds
         return out
-
-    @staticmethod
-    def _row(f: Fit, held: list[HeldOut], rss_now: float, held_now: float, n_eff: float) -> dict:
-        """A calibrated candidate's statistics: delta BIC, held-out error ratio, share of the gap removed."""
-        if f.realisation is None:
-            f.interval = intervals(f, len(f.residual), n_eff)
-        held_rss = sum(h.rss(h.with_fit(f)) for h in held)
-        bic = f.delta_bic if f.delta_bic is not None else delta_bic(f.rss, rss_now, f.n_parameters, n_eff)
-        return {"fit": f, "delta_bic": bic, "held_out": held_rss / held_now if held_now > 0 else 1.0,
-                "gap_removed": 1 - f.rss / rss_now if rss_now > 0 else 0.0, "n_eff": n_eff}
 
     # ----- summary -----
     def _summary(self, lib: Library, rounds: list[list[dict]], chosen_rows: list[dict], ambiguous: list[dict],
@@ -405,32 +330,6 @@ def _or_nan(values: np.ndarray | None, n: int) -> np.ndarray:
 
 def _num(v: float) -> float | None:
     return None if not np.isfinite(v) else float(v)
-
-
-def _ambiguities(chosen: dict, close: list[dict], objective: Objective, fixed: Effects) -> list[dict]:
-    """The candidates that explain the calibration data about as well as the chosen one, and why."""
-    out = []
-    base = objective.residuals(fixed)
-    signature = objective.residuals(fixed + chosen["fit"].effects) - base
-    for other in close:
-        if other is chosen:
-            continue
-        s2 = objective.residuals(fixed + other["fit"].effects) - base
-        corr = float(signature @ s2 / (np.linalg.norm(signature) * np.linalg.norm(s2) + 1e-300))
-        same_held = abs(other["held_out"] - chosen["held_out"]) <= HELD_OUT_TIE * max(chosen["held_out"], 1e-12)
-        labels = [chosen["fit"].candidate.label, other["fit"].candidate.label]
-        held_out = f"{chosen['held_out']:.3g} vs {other['held_out']:.3g}"
-        if same_held:
-            reason = (f"the excitation cannot separate them: their held-out errors are {held_out} and their effects "
-                      f"on the signals correlate at {corr:.6g}; a record with more bandwidth would")
-        elif corr > COLLINEAR:
-            reason = (f"the cut replay cannot separate them (their effects on the signals correlate at {corr:.6g}); "
-                      f"the closed loop's held-out error does: {held_out}")
-        else:
-            reason = (f"delta BIC {chosen['delta_bic']:.1f} vs {other['delta_bic']:.1f} (within {BIC_MARGIN:g}); "
-                      f"the held-out error decided: {chosen['held_out']:.3g} vs {other['held_out']:.3g}")
-        out.append({"candidates": labels, "correlation": corr, "reason": reason})
-    return out
 
 
 def diagnose(study: Study | str | Path, measured: str | Path, validate: Sequence[str | Path] = (),
