@@ -139,7 +139,7 @@ class Diagnosis:
         with Workers(objective, self.workers, self.executor, held) as workers:
             search = ForwardSearch(objective, held, closed, lib, workers, lengths, self.setup.kinds, rss_now, held_now,
                                    gap_now, self.progress).run()
-            selected, fixed, chosen_rows, pruned = self._backward(search, lengths, gap_nominal)
+            selected, fixed, chosen_rows, pruned = self._backward(search, gap_nominal)
             for f in selected:
                 if f.candidate.kind == "signal_loss":
                     self._estimate_loss(workers, f, sum((g.effects for g in selected if g is not f), Effects()))
@@ -170,8 +170,7 @@ class Diagnosis:
         return DiagnosisResult(summary, selected, search.first_fits, predictions, [record, *self.validation],
                                self.setup, rep, held_mask)
 
-    def _backward(self, search: ForwardSearch, lengths: list[int], gap_nominal: float
-                  ) -> tuple[list[Fit], Effects, list[dict], list[dict]]:
+    def _backward(self, search: ForwardSearch, gap_nominal: float) -> tuple[list[Fit], Effects, list[dict], list[dict]]:
         """Backward elimination of the forward selection (:class:`~.stepwise.Backward`): the effects kept,
         their sum, their contribution rows (best first) and the pruned ones. The forward selection stays
         unpruned when the pruned set does not lower the closed-loop gap of the model as given
@@ -180,7 +179,8 @@ class Diagnosis:
             return [], search.fixed, [], []
         self.progress(f"backward elimination of {' + '.join(f.candidate.label for f in search.selected)}")
         forward_fits = list(search.selected)
-        selected, rows, pruned = Backward(search.objective, search.held, statistics_row, lengths).run(search.selected)
+        selected, rows, pruned = Backward(search.objective, search.held, statistics_row, search.lengths).run(
+            search.selected)
         fixed = sum((f.effects for f in selected), Effects())
         if pruned and search.closed.of(self.replayer.closed_loop(self.record, fixed)) >= gap_nominal:
             self.progress("the pruned set does not lower the closed-loop gap: the forward selection is kept")
