@@ -11,13 +11,14 @@ import numpy as np
 import pytest
 
 from fmicpem.diagnosis import synthetic
-from fmicpem.diagnosis.bootstrap import NoiseBootstrap, NoiseDraws, draw_predictions, simulate, simulated_residual
+from fmicpem.diagnosis.bootstrap import (STREAM, NoiseBootstrap, NoiseDraws, Variants, draw_deviation, draw_predictions,
+                                        simulate, simulated_record)
 from fmicpem.diagnosis.calibrate import Objective, calibrate, effective_size, intervals
 from fmicpem.diagnosis.candidates import library
 from fmicpem.diagnosis.effects import Effect, Effects
 from fmicpem.diagnosis.parallel import Workers
 from fmicpem.diagnosis.records import read_record
-from fmicpem.diagnosis.replay import Replayer, error_scales
+from fmicpem.diagnosis.replay import Replayer, error_scales, residuals
 from fmicpem.diagnosis.setup import read_setup
 from fmicpem.fmu import build_all
 from fmicpem.study import load_study
@@ -86,29 +87,54 @@ def test_the_spread_matches_the_scatter_of_the_fit_over_noise_seeds(setting, fit
 def test_draws_follow_their_seed_not_the_workers(fitted):
     o, fit = fitted
     simulated = simulate(o.replayer, o.record, fit.effects)
-    local = [simulated_residual(o, fit.effects, simulated, 7, b) for b in range(3)]
+    variants = Variants.of([fit], fit.effects)
+    local = [draw_deviation(o, variants, simulated, 7, b) for b in range(3)]
     with Workers(o, workers=2) as workers:
-        pooled = workers.simulated_residuals(fit.effects, simulated, 7, 3)
+        pooled = workers.draw_deviations(variants, simulated, 7, 3)
     assert all(np.array_equal(a, b) for a, b in zip(local, pooled))
     assert not np.array_equal(local[0], local[1])  # each draw its own noise
-    assert not np.array_equal(local[0], simulated_residual(o, fit.effects, simulated, 8, 0))  # and each seed
+    assert not np.array_equal(local[0], draw_deviation(o, variants, simulated, 8, 0))  # and each seed
 
 
 def test_the_simulated_record_is_the_fitted_models_own(fitted):
     """Without noise, the cut replay of the record the closed loop makes with the fitted effects reproduces
     it: the residual is nil to rounding (1e-9 of the signals' scale), so a draw's residual is its noise and
-    the pipeline's own error. Missing samples stay missing."""
+    the pipeline's own error, and a noise-free draw's deviation is nil (1e-9 of k). Missing samples stay
+    missing."""
     o, fit = fitted
     simulated = simulate(o.replayer, o.record, fit.effects)
     assert set(simulated.signals) == set(o.record.signals)
     assert all(level > 0 for level in simulated.levels.values())
     quiet = dataclasses.replace(simulated, levels={s: 0.0 for s in simulated.levels})
-    assert np.max(np.abs(simulated_residual(o, fit.effects, quiet, 7, 0))) < 1e-9
+    record = simulated_record(o.record, quiet, np.random.default_rng(7))
+    rep = o.replayer
+    assert np.max(np.abs(residuals(record, rep.cut(record, fit.effects), rep.compared, o.scales))) < 1e-9
+    assert abs(draw_deviation(o, Variants.of([fit], fit.effects), quiet, 7, 0)[0]) < 1e-9 * fit.x[0]
     measured = o.record.signals[o.replayer.compared[0]]
     gappy = dataclasses.replace(o.record, signals=dict(o.record.signals, **{o.replayer.compared[0]: np.where(
         np.arange(len(measured)) % 100 == 0, np.nan, measured)}))
     hole = simulate(o.replayer, gappy, fit.effects).signals[o.replayer.compared[0]]
     assert np.isnan(hole[::100]).all() and np.isfinite(hole[1::100]).all()
+
+
+def test_a_draws_step_is_the_full_refit_of_its_record(fitted):
+    """Each draw's deviation is one Gauss-Newton step with that draw's own Jacobian. On four draws it must
+    give the full least-squares refit of the draw's record (the fit's own calibration, started afresh) to 1 %
+    of how far the refit moves k from the fit (measured: 0.13-0.45 %). A step with the measured record's
+    Jacobian missed draw 3 by 5.3 % (its drivers' noise is not the record's). The variants move k by 1e-3 of
+    its range (forward)."""
+    o, fit = fitted
+    simulated = simulate(o.replayer, o.record, fit.effects)
+    variants = Variants.of([fit], fit.effects)
+    width = fit.candidate.upper[0] - fit.candidate.lower[0]
+    assert variants.steps == pytest.approx([1e-3 * width]) and len(variants.moved) == 1
+    for b in range(4):
+        record = simulated_record(o.record, simulated, np.random.default_rng([7, STREAM, b]))
+        refit = calibrate(fit.candidate, Objective(o.replayer, record, o.scales))
+        deviation = draw_deviation(o, variants, simulated, 7, b)
+        moved = refit.x[0] - fit.x[0]
+        assert abs(moved) > 0
+        assert abs(fit.x[0] + deviation[0] - refit.x[0]) < 0.01 * abs(moved), (b, deviation, moved)
 
 
 def test_linearised_closed_loop_predictions_match_runs_at_the_drawn_parameters(setting, fitted):

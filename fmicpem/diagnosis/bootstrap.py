@@ -15,8 +15,13 @@ of ``draws`` draws adds white noise to every one of them at the measured record'
 noise_level` of that signal (:func:`simulated_record`) and replays the cut model with the selected effects on
 that record, which goes through the whole pipeline as a measured one would (denoising, the choice of chain
 inputs). Its residual ``r_b`` is what the fitted model's own record leaves at the fitted values. One
-Gauss-Newton step, ``d_b = -J+ r_b`` (``J``: the selected fits' Jacobians side by side, their nuisance columns
-included), is the draw's deviation of all their parameters at once, so that their correlation is kept.
+Gauss-Newton step, ``d_b = -J_b+ r_b``, is the draw's deviation of all the selected fits' parameters at once
+(their nuisance ones included), so that their correlation is kept. ``J_b`` is the draw's own Jacobian, by a
+forward difference of :data:`~.calibrate.DIFFERENCE` of each parameter's range on the same record (one more
+cut replay per parameter, :class:`Variants`): the Jacobian depends on the record, whose drivers carry noise.
+With the measured record's Jacobian instead, a damping's spread came out 6 % narrower than that of full
+refits of the same 20 draws, and its mean 1.8e-5 off; with each draw's own, within 2.4e-7 of the refits
+(session 21, docs/diagnosis.md).
 
 - Their mean over the draws is the diagnosis's own bias at the fitted values (:attr:`NoiseDraws.bias`). The
   engine subtracts it from each fit of a smooth effect (``Candidate.smooth``; a quantiser's resolution, a
@@ -48,7 +53,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fmicpem.diagnosis.calibrate import Fit, Objective
+from fmicpem.diagnosis.calibrate import DIFFERENCE, Fit, Objective
 from fmicpem.diagnosis.effects import Effects
 from fmicpem.diagnosis.records import Record, noise_level
 from fmicpem.diagnosis.replay import PENALTY, Prediction, Replayer, residuals
@@ -86,13 +91,43 @@ def simulated_record(record: Record, simulated: Simulated, rng: np.random.Genera
     return dataclasses.replace(record, signals=signals, notes=[], token=uuid.uuid4().hex)
 
 
-def simulated_residual(objective: Objective, effects: Effects, simulated: Simulated, seed: int,
-                       draw: int) -> np.ndarray:
-    """The residual of ``objective`` with ``effects`` (in its units, on its samples) on draw ``draw``'s
-    :func:`simulated_record`."""
+@dataclass
+class Variants:
+    """The effects each draw replays: ``base``, the selected effects as fitted, and ``moved[k]``, ``base``
+    with the selected fits' parameter column ``k`` (the fits' Jacobian columns side by side) moved by
+    ``steps[k]``: :data:`~.calibrate.DIFFERENCE` of its range, backward at its upper bound."""
+
+    base: Effects
+    moved: list[Effects]
+    steps: np.ndarray
+
+    @classmethod
+    def of(cls, fits: Sequence[Fit], base: Effects) -> Variants:
+        """The variants of ``base`` (which holds every one of ``fits``' effects) for ``fits``' columns."""
+        moved, steps = [], []
+        for fit in fits:
+            lower = np.r_[fit.candidate.lower, fit.nuisance.lower if fit.nuisance is not None else []]
+            upper = np.r_[fit.candidate.upper, fit.nuisance.upper if fit.nuisance is not None else []]
+            for j in range(fit.jac.shape[1]):
+                moved_fit, step = _moved(fit, j, DIFFERENCE * (upper[j] - lower[j]))
+                moved.append(_swap(base, fit.effects, moved_fit.effects))
+                steps.append(step)
+        return cls(base, moved, np.array(steps))
+
+
+def draw_deviation(objective: Objective, variants: Variants, simulated: Simulated, seed: int,
+                   draw: int) -> np.ndarray | None:
+    """Draw ``draw``'s deviation ``-J_b+ r_b`` of the parameter columns of ``variants`` (module docstring) on its
+    :func:`simulated_record` of ``objective``; None when a replay does not run through (a residual at
+    :data:`~.replay.PENALTY`)."""
     rep = objective.replayer
     record = simulated_record(objective.record, simulated, np.random.default_rng([seed, STREAM, draw]))
-    return residuals(record, rep.cut(record, effects), rep.compared, objective.scales, objective.mask)
+    runs = [residuals(record, rep.cut(record, e), rep.compared, objective.scales, objective.mask)
+            for e in [variants.base, *variants.moved]]
+    if not all(np.all(np.abs(r) < PENALTY) for r in runs):
+        return None
+    jac = np.column_stack([(r - runs[0]) / h for r, h in zip(runs[1:], variants.steps)])
+    return -np.linalg.pinv(jac) @ runs[0]
 
 
 def bootstrapped(fit: Fit) -> bool:
@@ -143,15 +178,15 @@ class NoiseDraws:
 
 class NoiseBootstrap:
     """The draws of the module docstring for the selected ``fits`` (all effects in ``fixed``) on
-    ``objective``; ``run_draws(fixed, simulated, seed, draws)`` returns the residuals in draw order (the
-    workers' :meth:`~.parallel.Workers.simulated_residuals`; by default computed here)."""
+    ``objective``; ``run_draws(variants, simulated, seed, draws)`` returns :func:`draw_deviation` of each
+    draw, in draw order (the workers' :meth:`~.parallel.Workers.draw_deviations`; by default computed here)."""
 
     def __init__(self, objective: Objective, fits: Sequence[Fit], fixed: Effects, seed: int, draws: int = DRAWS,
-                 run_draws: Callable[[Effects, Simulated, int, int], list[np.ndarray]] | None = None):
+                 run_draws: Callable[[Variants, Simulated, int, int], list[np.ndarray | None]] | None = None):
         if draws < 2:
             raise ValueError(f"bootstrap draws must be at least 2, not {draws}")
         self.objective, self.fits, self.fixed, self.seed, self.draws = objective, list(fits), fixed, seed, draws
-        self.run_draws = run_draws or (lambda f, sim, s, n: [simulated_residual(objective, f, sim, s, b)
+        self.run_draws = run_draws or (lambda v, sim, s, n: [draw_deviation(objective, v, sim, s, b)
                                                              for b in range(n)])
 
     def run(self) -> NoiseDraws:
@@ -163,11 +198,10 @@ class NoiseBootstrap:
         simulated = simulate(self.objective.replayer, self.objective.record, self.fixed) if usable else None
         if simulated is None:
             return NoiseDraws(self.fits, deviations, bias, self.draws, 0, self.seed)
-        kept = [r for r in self.run_draws(self.fixed, simulated, self.seed, self.draws)
-                if len(r) == n and np.all(np.abs(r) < PENALTY)]
+        variants = Variants.of([self.fits[i] for i in usable], self.fixed)
+        kept = [d for d in self.run_draws(variants, simulated, self.seed, self.draws) if d is not None]
         if kept:
-            pinv = np.linalg.pinv(np.hstack([self.fits[i].jac for i in usable]))
-            joint = -np.array([pinv @ r for r in kept])
+            joint = np.array(kept)
             edges = np.cumsum([0] + [self.fits[i].jac.shape[1] for i in usable])
             for i, start, stop in zip(usable, edges[:-1], edges[1:]):
                 d = joint[:, start:stop]

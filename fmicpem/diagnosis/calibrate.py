@@ -29,6 +29,8 @@ from fmicpem.diagnosis.effects import Effects
 from fmicpem.diagnosis.records import Record
 from fmicpem.diagnosis.replay import Prediction, Replayer, residuals
 
+DIFFERENCE = 1e-3  # a finite difference's step, as a fraction of the parameter's range (Jacobians, score test)
+
 
 class Objective:
     """Residuals of the cut replay of ``record`` with effects, on the samples of ``mask``."""
@@ -142,7 +144,7 @@ def screen(candidate: Candidate, objective: Objective, fixed: Effects, rss0: flo
     r0 = objective.residuals(fixed + [candidate.effect(x0)])
     for i in range(len(x0)):
         span = candidate.upper[i] - candidate.lower[i]
-        step = 1e-3 * span if x0[i] + 1e-3 * span <= candidate.upper[i] else -1e-3 * span
+        step = DIFFERENCE * span if x0[i] + DIFFERENCE * span <= candidate.upper[i] else -DIFFERENCE * span
         x = x0.copy()
         x[i] += step
         j = (objective.residuals(fixed + [candidate.effect(x)]) - r0) / step
@@ -259,10 +261,10 @@ def _joint(candidate: Candidate, nuisance: Candidate, objective: Objective, fixe
 
 
 def _jacobian(fun, x: np.ndarray, r0: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
-    """Forward (or, at the upper bound, backward) differences with 1e-3 of each parameter's range."""
+    """Forward (or, at the upper bound, backward) differences with :data:`DIFFERENCE` of each parameter's range."""
     columns = []
     for i in range(len(x)):
-        h = 1e-3 * (upper[i] - lower[i])
+        h = DIFFERENCE * (upper[i] - lower[i])
         step = h if x[i] + h <= upper[i] else -h
         xi = x.copy()
         xi[i] += step

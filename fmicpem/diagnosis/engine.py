@@ -210,9 +210,10 @@ class Diagnosis:
         draws on ``workers``): each smooth one's bias is subtracted from its parameters and from its re-tuned
         nuisance ones (:meth:`~.bootstrap.NoiseDraws.correct`); the intervals, and the draws' deviations, are
         widened to the spread where it is larger. ``rows``: their candidate rows."""
-        self.progress(f"bootstrap: {DRAWS} cut replays of the fitted model's record with new measurement noise")
+        self.progress(f"bootstrap: {DRAWS} draws of the fitted model's record with new measurement noise, "
+                      "each replayed cut with the fitted parameters and with each moved")
         noise = NoiseBootstrap(objective, selected, fixed, self.study.settings.seed, DRAWS,
-                               workers.simulated_residuals).run()
+                               workers.draw_deviations).run()
         if not noise.used:
             self.record.notes.append("no bootstrap: the closed loop with the selected effects, or its replays, did "
                                      "not run through; their intervals are the least-squares ones (too narrow on "

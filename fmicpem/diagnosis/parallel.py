@@ -23,7 +23,7 @@ import hashlib
 import pickle
 from collections.abc import Sequence
 
-from fmicpem.diagnosis.bootstrap import Simulated, simulated_residual
+from fmicpem.diagnosis.bootstrap import Simulated, Variants, draw_deviation
 from fmicpem.diagnosis.calibrate import Fit, Objective, calibrate, screen
 from fmicpem.diagnosis.candidates import Candidate
 from fmicpem.diagnosis.effects import Effects
@@ -43,13 +43,13 @@ def _start(blob: bytes) -> None:
 def _task(what: str, candidate: Candidate | int, fixed: Effects, extra) -> tuple[object, int]:  # noqa: ANN001
     """One screening, calibration, held-out error (``candidate`` is then the held-out record's index),
     simulated signal-loss record (``candidate``: the arguments of :func:`~.events.simulate_loss` after the
-    effects) or bootstrap draw (``candidate``: its index, ``extra``: the simulated record and the seed;
-    :func:`~.bootstrap.simulated_residual`)
+    effects) or bootstrap draw (``candidate``: its index, ``extra``: the variants, the simulated record and the
+    seed; :func:`~.bootstrap.draw_deviation`, ``fixed`` unused)
     on the worker's copies, and the replays it took."""
     if what == "error":
         return _HELD[candidate].closed_rss(fixed), 0
     if what == "noise":
-        return simulated_residual(_OBJECTIVE, fixed, *extra, candidate), 0
+        return draw_deviation(_OBJECTIVE, *extra, candidate), 0
     if what == "loss":
         return simulate_loss(_OBJECTIVE, fixed, *candidate), 0
     before = _OBJECTIVE.evaluations
@@ -103,7 +103,7 @@ class Workers:
             if what == "loss":
                 return [simulate_loss(self.objective, fixed, *args) for args, fixed in tasks]
             if what == "noise":
-                return [simulated_residual(self.objective, fixed, *extra, draw) for draw, fixed in tasks]
+                return [draw_deviation(self.objective, *extra, draw) for draw, _ in tasks]
             run = screen if what == "screen" else calibrate
             return [run(c, self.objective, fixed, extra) for c, fixed in tasks]
         futures = [self._submit(what, c, fixed, extra) for c, fixed in tasks]
@@ -134,9 +134,9 @@ class Workers:
         order (:class:`~.events.LossProcess`)."""
         return self._map("loss", [(args[1:], args[0]) for args in tasks], None)
 
-    def simulated_residuals(self, fixed: Effects, simulated: Simulated, seed: int, draws: int) -> list:
-        """:func:`~.bootstrap.simulated_residual` of draws 0 .. ``draws`` - 1, in order."""
-        return self._map("noise", [(b, fixed) for b in range(draws)], (simulated, seed))
+    def draw_deviations(self, variants: Variants, simulated: Simulated, seed: int, draws: int) -> list:
+        """:func:`~.bootstrap.draw_deviation` of draws 0 .. ``draws`` - 1, in order."""
+        return self._map("noise", [(b, variants.base) for b in range(draws)], (variants, simulated, seed))
 
     def close(self) -> None:
         if self._pool is not None:
