@@ -260,3 +260,35 @@ def test_the_report_says_what_bias_was_removed():
     assert parameters_text(corrected) == "omega = 12.57 [12.5, 12.64] (bias -0.2862 removed)"
     assert parameters_text({"k": {"value": 1.08, "low": 1.07, "high": 1.09, "bias": 0.0}}) == "k = 1.08 [1.07, 1.09]"
     assert parameters_text({"p": {"value": 0.1, "low": None, "high": None}}) == "p = 0.1"
+
+
+def test_re_tuned_parameters_are_drawn_and_corrected_with_the_effect(setting, fitted):
+    """A fit with re-tuned (nuisance) parameters, here k with Sigma2's damping c re-tuned beside it: each
+    draw moves k and c one at a time (two variants, 1e-3 of each range), and its step gives both. On two
+    draws the step must give the joint refit of the draw's record, k and c each to 1 % of how far the refit
+    moves them (measured: 0.01-0.17 %). The bias correction moves c too, within its bounds."""
+    from fmicpem.diagnosis.candidates import nuisance_candidate
+    from fmicpem.diagnosis.setup import ParameterRange
+
+    rep, _ = setting
+    o, fit_k = fitted
+    nuisance = nuisance_candidate(rep, [ParameterRange("Sigma2", "c", 0.0, 0.2)])
+    fit = calibrate(fit_k.candidate, o, nuisance=nuisance)
+    assert fit.jac.shape[1] == 2 and fit.nuisance_x.shape == (1,)
+    variants = Variants.of([fit], fit.effects)
+    assert variants.steps == pytest.approx([1e-3 * 1.5, 1e-3 * 0.2])
+    (c_same, k_moved), (c_moved, k_same) = ([e.items[0].params["c"], e.items[1].params["k"]] for e in variants.moved)
+    assert k_same == fit.x[0] and c_same == fit.nuisance_x[0]
+    assert k_moved == pytest.approx(fit.x[0] + 1.5e-3) and c_moved == pytest.approx(fit.nuisance_x[0] + 2e-4)
+    simulated = simulate(rep, o.record, fit.effects)
+    for b in range(2):
+        record = simulated_record(o.record, simulated, np.random.default_rng([7, STREAM, b]))
+        refit = calibrate(fit.candidate, Objective(rep, record, o.scales), nuisance=nuisance)
+        moved = np.r_[refit.x - fit.x, refit.nuisance_x - fit.nuisance_x]
+        step = draw_deviation(o, variants, simulated, 7, b)
+        assert np.all(np.abs(step - moved) < 0.01 * np.abs(moved)), (b, step, moved)
+    draws = NoiseBootstrap(o, [fit], fit.effects, seed=7, draws=5).run()
+    assert draws.deviations[0].shape == (5, 2) and draws.bias[0].shape == (2,)
+    c_before = fit.nuisance_x[0]
+    draws.correct(0)
+    assert fit.nuisance_x[0] == pytest.approx(c_before - draws.bias[0][1]) and fit.bias.shape == (1,)
