@@ -1,11 +1,12 @@
 """Are a calibrated candidate's intervals as wide as its scatter over noise realisations?
 
 Run: ``python benchmarks/interval_spread.py [--case sensor_gain damping_mismatch stiffness_mismatch]
-[--seeds 10]`` (about 7 minutes for the three cases on one core; 815 s with ``--seeds 20``).
+[--seeds 10] [--first-seed 100]`` (about 7 minutes for the three cases on one core; 815 s with ``--seeds 20``).
 
 For each oscillator case of the suite (:data:`fmicpem.diagnosis.synthetic.CASES`), this script generates
-calibration records with ``--seeds`` measurement-noise seeds (1 % noise). On each it calibrates the true
-effect's candidate alone on the diagnosis's objective (error scales, :func:`fmicpem.diagnosis.calibrate.calibrate`).
+calibration records with ``--seeds`` measurement-noise seeds from ``--first-seed`` on (1 % noise). On each it
+calibrates the true effect's candidate alone on the diagnosis's objective (error scales,
+:func:`fmicpem.diagnosis.calibrate.calibrate`).
 It prints:
 - the fitted values' mean and scatter over the seeds;
 - the least-squares standard deviation (:func:`~fmicpem.diagnosis.calibrate.intervals`: Gauss-Newton,
@@ -55,6 +56,7 @@ def main() -> None:
     parser.add_argument("--case", nargs="*", default=["sensor_gain", "damping_mismatch", "stiffness_mismatch"],
                         choices=[c.name for c in synthetic.CASES if c.system == "oscillator"])
     parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--first-seed", type=int, default=100, help="noise seed of the first record (default 100)")
     args = parser.parse_args()
     warnings.simplefilter("ignore")
     print("| case | parameter | true | mean | scatter (sd) | least-squares sd | held | bootstrap bias | "
@@ -73,7 +75,7 @@ def main() -> None:
         rows = []
         for seed in range(args.seeds):
             path = synthetic.generate_record(study, case.effects, folder / f"{name}_{seed}.csv", noise=0.01,
-                                             excitation=case.calibration.excitation(study), seed=100 + seed,
+                                             excitation=case.calibration.excitation(study), seed=args.first_seed + seed,
                                              duration=case.duration)
             record = read_record(path, setup.channels, study.settings.dt, inputs=replayer.inputs)
             objective = Objective(replayer, record, error_scales(replayer, record))
