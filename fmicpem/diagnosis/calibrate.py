@@ -143,8 +143,7 @@ def screen(candidate: Candidate, objective: Objective, fixed: Effects, rss0: flo
     x0 = np.array(candidate.identity, dtype=float)
     r0 = objective.residuals(fixed + [candidate.effect(x0)])
     for i in range(len(x0)):
-        span = candidate.upper[i] - candidate.lower[i]
-        step = DIFFERENCE * span if x0[i] + DIFFERENCE * span <= candidate.upper[i] else -DIFFERENCE * span
+        step = difference_step(x0[i], candidate.lower[i], candidate.upper[i])
         x = x0.copy()
         x[i] += step
         j = (objective.residuals(fixed + [candidate.effect(x)]) - r0) / step
@@ -260,12 +259,18 @@ def _joint(candidate: Candidate, nuisance: Candidate, objective: Objective, fixe
     return fit
 
 
+def difference_step(value: float, lower: float, upper: float) -> float:
+    """A finite difference's step for a parameter at ``value`` in [``lower``, ``upper``]: :data:`DIFFERENCE` of
+    the range, forward, or backward where forward would pass the upper bound."""
+    h = DIFFERENCE * (upper - lower)
+    return h if value + h <= upper else -h
+
+
 def _jacobian(fun, x: np.ndarray, r0: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     """Forward (or, at the upper bound, backward) differences with :data:`DIFFERENCE` of each parameter's range."""
     columns = []
     for i in range(len(x)):
-        h = DIFFERENCE * (upper[i] - lower[i])
-        step = h if x[i] + h <= upper[i] else -h
+        step = difference_step(x[i], lower[i], upper[i])
         xi = x.copy()
         xi[i] += step
         columns.append((fun(xi) - r0) / step)
