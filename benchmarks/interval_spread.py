@@ -11,9 +11,13 @@ It prints:
 - the fitted values' mean and scatter over the seeds;
 - the least-squares standard deviation (:func:`~fmicpem.diagnosis.calibrate.intervals`: Gauss-Newton,
   inflated by the effective sample size) and how often its 95 % interval holds the true value;
-- the bootstrap (:mod:`fmicpem.diagnosis.bootstrap`, 50 draws, the study's seed): its mean bias, the mean of
-  the fits corrected for it, its spread over measurement noise, and how often the interval the diagnosis
-  reports for a selected effect (the corrected value +- 1.96 times the wider of the two sds) holds it;
+- the bootstrap (:mod:`fmicpem.diagnosis.bootstrap`, 50 draws): its mean bias, the mean of the fits
+  corrected for it, its spread over measurement noise, and how often the interval the diagnosis reports for
+  a selected effect (the corrected value +- 1.96 times the wider of the two sds) holds it. Each record's draws
+  are seeded by its own noise seed, not by the study's seed as in the engine. With one seed for all records,
+  every record would replay the same 50 noise realisations, and the mean spread would keep their sampling
+  error (about 10 %) instead of averaging it out. Until session 22 it did: the damping's "0.82 of the
+  scatter" was that error;
 - for comparison, Newey-West (Bartlett) sandwich standard deviations at several bandwidths. They are computed
   from the score series summed over the compared signals at each step; the diagnosis does not use them.
 """
@@ -87,7 +91,7 @@ def main() -> None:
             n_eff = effective_size(fit.residual, lengths)
             low, high = intervals(fit, len(fit.residual), n_eff)[0]
             raw = fit.x[0]
-            draws = NoiseBootstrap(objective, [fit], fit.effects, study.settings.seed).run()
+            draws = NoiseBootstrap(objective, [fit], fit.effects, args.first_seed + seed).run()  # see the docstring
             spread = draws.spread(0)
             sandwich = [sandwich_sd(fit, lengths, b) for b in BANDWIDTHS]
             draws.correct(0)  # as the engine does for a selected effect
