@@ -21,7 +21,8 @@ from fmicpem.diagnosis.records import read_record
 from fmicpem.diagnosis.replay import Replayer, error_scales
 from fmicpem.diagnosis.report import write_report
 from fmicpem.diagnosis.setup import read_setup
-from fmicpem.diagnosis.stepwise import Backward, Trial, choose, close_to_best
+from fmicpem.diagnosis.closecall import choose, close_to_best
+from fmicpem.diagnosis.stepwise import Backward, Trial
 from fmicpem.diagnosis.synthetic import case
 from fmicpem.fmu import build_all
 

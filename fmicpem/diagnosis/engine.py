@@ -3,7 +3,7 @@ selected effects (greedy, with a stopping rule) -> their intervals -> gap after,
 validation records.
 
 Decision rules (all stated in the report; the forward search is :mod:`.forward`, backward elimination
-:mod:`.stepwise`, where their constants are):
+:mod:`.stepwise`, the close-call rule :mod:`.closecall`, where their constants are):
 
 - a candidate is *significant* when its BIC (on the effective sample size, :mod:`.calibrate`) is lower than
   the model's without it by more than ``BIC_MARGIN`` (10: "very strong" on Kass and Raftery's scale) and it
@@ -55,16 +55,18 @@ import numpy as np
 from fmicpem.diagnosis.bootstrap import DRAWS, STREAM, NoiseBootstrap, NoiseDraws, bootstrapped, draw_predictions
 from fmicpem.diagnosis.calibrate import Fit, Objective, intervals, standard_deviations
 from fmicpem.diagnosis.candidates import Library, library
+from fmicpem.diagnosis.closecall import BIC_MARGIN
 from fmicpem.diagnosis.effects import Effects
 from fmicpem.diagnosis.events import LossProcess
 from fmicpem.diagnosis.forward import HELD_OUT_GAIN, ForwardSearch, statistics_row
-from fmicpem.diagnosis.heldout import ClosedLoopGap, HeldOut, closed_loop_gaps, mean_gap, sample_lengths
+from fmicpem.diagnosis.heldout import (ClosedLoopGap, HeldOut, closed_loop_gaps, mean_gap, realise_held,
+                                      sample_lengths)
 from fmicpem.diagnosis.output import localisation
 from fmicpem.diagnosis.parallel import Workers
 from fmicpem.diagnosis.records import Record, read_record
 from fmicpem.diagnosis.replay import Prediction, Replayer, error_scales
 from fmicpem.diagnosis.setup import DiagnosisSetup, read_setup
-from fmicpem.diagnosis.stepwise import BIC_MARGIN, Backward, realise_held
+from fmicpem.diagnosis.stepwise import Backward
 from fmicpem.study import Study, load_study
 
 Progress = Callable[[str], None]

@@ -18,12 +18,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fmicpem.diagnosis.calibrate import Fit, Objective, calibrate, delta_bic, effective_size, intervals
+from fmicpem.diagnosis.closecall import BIC_MARGIN, HELD_OUT_TIE
 from fmicpem.diagnosis.candidates import Library, places
 from fmicpem.diagnosis.effects import Effects
 from fmicpem.diagnosis.events import drift_fits, signal_loss_fits
 from fmicpem.diagnosis.heldout import ClosedLoopGap, HeldOut
 from fmicpem.diagnosis.parallel import Workers
-from fmicpem.diagnosis.stepwise import BIC_MARGIN, HELD_OUT_TIE
 
 COLLINEAR = 0.98
 HELD_OUT_GAIN = 0.05

@@ -6,7 +6,7 @@ closed_loop`); the engine's decision rules (:mod:`.engine`) say how they are use
 from __future__ import annotations
 
 import pickle
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -14,7 +14,7 @@ from fmicpem.diagnosis.calibrate import Fit
 from fmicpem.diagnosis.effects import Effects
 from fmicpem.diagnosis.records import Record
 from fmicpem.diagnosis.replay import Prediction, Replayer, residuals
-from fmicpem.diagnosis.stepwise import choose, close_to_best
+from fmicpem.diagnosis.closecall import choose, close_to_best
 
 class ClosedLoopGap:
     """The closed-loop gap of the model with effects on the calibration samples (``mask``; all when None) of
@@ -34,7 +34,7 @@ class ClosedLoopGap:
 
     def confirm(self, significant: list[dict], fixed: Effects, gap_now: float, refused: list[dict],
                 progress: Callable[[str], None]) -> tuple[dict | None, list[dict], float]:
-        """The close-call choice (:func:`~.stepwise.choose`) among ``significant`` that lowers the closed-loop
+        """The close-call choice (:func:`~.closecall.choose`) among ``significant`` that lowers the closed-loop
         gap of ``fixed`` (``gap_now``), its close calls and its gap; a choice that does not is appended to
         ``refused`` and the choice is made again among the rest. (None, [], gap_now) when none is left."""
         rows = list(significant)
@@ -134,6 +134,16 @@ class HeldOut:
         if key not in self._known:
             self._known[key] = self.closed_rss(effects)
         return self._known[key]
+
+
+def realise_held(held: Sequence[HeldOut], fits: Sequence[Fit]) -> float:
+    """Set the effects of every held-out record (:class:`HeldOut`) to ``fits``, random ones realised
+    there; their total RSS."""
+    for h in held:
+        h.fixed = Effects()
+        for f in fits:
+            h.fixed = h.with_fit(f)
+    return sum(h.rss(h.fixed) for h in held)
 
 
 def sample_lengths(record: Record, signals: list[str], mask: np.ndarray | None) -> list[int]:

@@ -1,19 +1,11 @@
-"""The selection rule for close calls, and backward elimination after the forward greedy search.
+"""Backward elimination after the forward greedy search (stepwise selection).
 
-:func:`choose` is the rule the forward search applies among significant candidates. Close calls are the
-candidates within ``BIC_MARGIN`` of the best BIC, and those whose held-out error is within ``HELD_OUT_TIE``
-of the best held-out error: the BIC of a long record rests on an effective sample size in the tens of
-thousands, so a 1 % better calibration fit (for example a second-order actuator absorbing the noise that a
-logged driving signal carries, where the truth is a delay) moves it by hundreds while the held-out error
-does not move. Among close calls the held-out error decides; where it agrees within ``HELD_OUT_TIE`` the
-candidate with fewer parameters is kept, then the lower BIC.
-
-:class:`Backward` prunes the forward selection (stepwise selection). Each selected effect is tried out in
-turn: the effects selected after it are re-calibrated without it (in their order of selection, warm-started
-from their fitted values; the ones selected before it do not depend on it), then it is re-fitted on top of
-all the others. Its row then holds its own contribution: the delta BIC on the effective sample size and the
-held-out error ratio of the set with it against the set without it. :func:`choose` on these two options
-decides; when it prefers the set without the effect, the effect is dropped (of several, the one that
+:class:`Backward` prunes the forward selection. Each selected effect is tried out in turn: the effects
+selected after it are re-calibrated without it (in their order of selection, warm-started from their fitted
+values; the ones selected before it do not depend on it), then it is re-fitted on top of all the others. Its
+row then holds its own contribution: the delta BIC on the effective sample size and the held-out error ratio
+of the set with it against the set without it. The close-call rule (:func:`.closecall.choose`) on these two
+options decides; when it prefers the set without the effect, the effect is dropped (of several, the one that
 contributes least), and the search repeats on the re-calibrated rest until nothing can be dropped. A single
 effect left is not tried: the forward search already found it significant on its own.
 """
@@ -25,39 +17,12 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from fmicpem.diagnosis.calibrate import Fit, Objective, calibrate, effective_size, intervals
+from fmicpem.diagnosis.closecall import BIC_MARGIN, HELD_OUT_TIE, choose, close_to_best
 from fmicpem.diagnosis.effects import Effects
 from fmicpem.diagnosis.events import drift_fits, signal_loss_fits
-
-BIC_MARGIN = 10.0
-HELD_OUT_TIE = 0.02  # held-out errors within 2 % do not decide: fewer parameters, then the lower BIC, do
+from fmicpem.diagnosis.heldout import realise_held
 
 Row = Callable[..., dict]  # (fit, held, rss_now, held_now, n_eff) -> the engine's candidate row
-
-
-def close_to_best(rows: Sequence[dict]) -> list[dict]:
-    """The rows whose ``delta_bic`` is within ``BIC_MARGIN`` of the lowest, or whose held-out error ratio
-    (``held_out``) is within ``HELD_OUT_TIE`` of the lowest."""
-    best = min(r["delta_bic"] for r in rows)
-    best_held = min(r["held_out"] for r in rows)
-    return [r for r in rows if r["delta_bic"] < best + BIC_MARGIN or _tied(r, best_held)]
-
-
-def choose(close: Sequence[dict]) -> dict:
-    """Of close calls (:func:`close_to_best`), the one with the lowest held-out error ratio; of those whose
-    held-out error is within ``HELD_OUT_TIE`` of it, the one with the fewest parameters, then the lowest
-    ``delta_bic``."""
-    best_held = min(r["held_out"] for r in close)
-    return min((r for r in close if _tied(r, best_held)), key=lambda r: (parameters(r), r["delta_bic"]))
-
-
-def parameters(row: dict) -> int:
-    """The parameters a candidate row adds to the model (0 for a row without a fit: the model as it is)."""
-    fit = row.get("fit")
-    return 0 if fit is None else fit.n_parameters
-
-
-def _tied(row: dict, best_held: float) -> bool:
-    return row["held_out"] <= best_held * (1 + HELD_OUT_TIE)
 
 
 def refit(fit: Fit, objective: Objective, fixed: Effects) -> Fit | None:
@@ -97,16 +62,6 @@ class Trial:
     index: int
     others: list[Fit]
     row: dict
-
-
-def realise_held(held: Sequence, fits: Sequence[Fit]) -> float:
-    """Set the effects of every held-out record (:class:`.heldout.HeldOut`) to ``fits``, random ones realised
-    there; their total RSS."""
-    for h in held:
-        h.fixed = Effects()
-        for f in fits:
-            h.fixed = h.with_fit(f)
-    return sum(h.rss(h.fixed) for h in held)
 
 
 class Backward:
