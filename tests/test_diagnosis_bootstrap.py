@@ -10,7 +10,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from fmicpem.diagnosis import synthetic
+from fmicpem.diagnosis import bootstrap, synthetic
 from fmicpem.diagnosis.bootstrap import (STREAM, NoiseBootstrap, NoiseDraws, Variants, draw_deviation, draw_predictions,
                                         simulate, simulated_record)
 from fmicpem.diagnosis.calibrate import Objective, calibrate, effective_size, intervals
@@ -118,16 +118,17 @@ def test_the_simulated_record_is_the_fitted_models_own(fitted):
 
 
 def test_a_draws_step_is_the_full_refit_of_its_record(fitted):
-    """Each draw's deviation is one Gauss-Newton step with that draw's own Jacobian. On four draws it must
-    give the full least-squares refit of the draw's record (the fit's own calibration, started afresh) to 1 %
-    of how far the refit moves k from the fit (measured: 0.13-0.45 %). A step with the measured record's
-    Jacobian missed draw 3 by 5.3 % (its drivers' noise is not the record's). The variants move k by 1e-3 of
-    its range (forward)."""
+    """Each draw's deviation is two Gauss-Newton steps, each with the draw's own Jacobian where it starts. On
+    four draws it must give the full least-squares refit of the draw's record (the fit's own calibration,
+    started afresh) to 1 % of how far the refit moves k from the fit (measured: 0.06-0.42 %; one step:
+    0.13-0.45 %, the move is small enough here). A step with the measured record's Jacobian missed draw 3 by
+    5.3 % (its drivers' noise is not the record's). The variants move k by 1e-3 of its range (forward)."""
     o, fit = fitted
     simulated = simulate(o.replayer, o.record, fit.effects)
     variants = Variants.of([fit], fit.effects)
     width = fit.candidate.upper[0] - fit.candidate.lower[0]
-    assert variants.steps == pytest.approx([1e-3 * width]) and len(variants.moved) == 1
+    start, effects, steps = variants.at(np.zeros(1))
+    assert steps == pytest.approx([1e-3 * width]) and len(effects) == 2 and start == pytest.approx([0.0])
     for b in range(4):
         record = simulated_record(o.record, simulated, np.random.default_rng([7, STREAM, b]))
         refit = calibrate(fit.candidate, Objective(o.replayer, record, o.scales))
@@ -219,12 +220,15 @@ def test_the_draws_spread_at_least_as_the_reported_interval(fitted):
     assert np.all(zero.deviations[0] == 0)
 
 
-def test_the_bias_of_a_chain_fed_the_denoised_command_is_found_and_removed(tmp_path):
+def test_the_bias_of_a_chain_fed_the_denoised_command_is_found_and_removed(tmp_path, monkeypatch):
     """Active truncation, second-order actuator (12.566 rad/s, damping 0.6), 1 % noise: the replayed command
     wanders from its log, so the actuator chain is fed the denoised log (low-passed at about 3.8 Hz), and the
     fit comes out about 2 % low on every noise seed. Crude Monte Carlo: the fits on four records with their
     own noise give that bias; the bootstrap on the first record alone must find it within 25 %, and the fit
-    minus it must lie within 0.5 % of the truth."""
+    minus it must lie within 0.5 % of the truth. The draws move the fit 2 % too, far enough for the cut replay
+    to bend: on two draws, each draw's deviation (two Gauss-Newton steps) must give the full refit of its
+    record to 1.5 % of the refit's move in both parameters (measured: 0.1-0.3 %), where one step
+    overshoots it by more than 4 % (measured: 6-9 %)."""
     build_all()
     case = synthetic.case("actuator_second_order", "active_truncation")
     study = load_study(case.study)
@@ -251,6 +255,16 @@ def test_the_bias_of_a_chain_fed_the_denoised_command_is_found_and_removed(tmp_p
     assert draws.used == 20
     assert draws.bias[0] == pytest.approx(monte_carlo, rel=0.25), (draws.bias[0], monte_carlo)
     assert fit.x - draws.bias[0] == pytest.approx(truth, rel=0.005)
+    simulated = simulate(rep, o.record, fit.effects)
+    variants = Variants.of([fit], fit.effects)
+    monkeypatch.setattr(bootstrap, "NEWTON_STEPS", 1)
+    for b in range(2):
+        record = simulated_record(o.record, simulated, np.random.default_rng([7, STREAM, b]))
+        moved = calibrate(fit.candidate, Objective(rep, record, o.scales)).x - fit.x
+        two_steps = draws.deviations[0][b] + draws.bias[0]
+        assert np.all(np.abs(two_steps - moved) < 0.015 * np.abs(moved)), (b, two_steps, moved)
+        one_step = draw_deviation(o, variants, simulated, 7, b)
+        assert np.all(np.abs(one_step - moved) > 0.04 * np.abs(moved)), (b, one_step, moved)
 
 
 def test_the_report_says_what_bias_was_removed():
@@ -276,8 +290,9 @@ def test_re_tuned_parameters_are_drawn_and_corrected_with_the_effect(setting, fi
     fit = calibrate(fit_k.candidate, o, nuisance=nuisance)
     assert fit.jac.shape[1] == 2 and fit.nuisance_x.shape == (1,)
     variants = Variants.of([fit], fit.effects)
-    assert variants.steps == pytest.approx([1e-3 * 1.5, 1e-3 * 0.2])
-    (c_same, k_moved), (c_moved, k_same) = ([e.items[0].params["c"], e.items[1].params["k"]] for e in variants.moved)
+    _, (base, *moved), steps = variants.at(np.zeros(2))
+    assert base == fit.effects and steps == pytest.approx([1e-3 * 1.5, 1e-3 * 0.2])
+    (c_same, k_moved), (c_moved, k_same) = ([e.items[0].params["c"], e.items[1].params["k"]] for e in moved)
     assert k_same == fit.x[0] and c_same == fit.nuisance_x[0]
     assert k_moved == pytest.approx(fit.x[0] + 1.5e-3) and c_moved == pytest.approx(fit.nuisance_x[0] + 2e-4)
     simulated = simulate(rep, o.record, fit.effects)

@@ -14,14 +14,17 @@ model, makes a noise-free copy of every logged signal (:func:`simulate`; its inp
 of ``draws`` draws adds white noise to every one of them at the measured record's :func:`~.records.
 noise_level` of that signal (:func:`simulated_record`) and replays the cut model with the selected effects on
 that record, which goes through the whole pipeline as a measured one would (denoising, the choice of chain
-inputs). Its residual ``r_b`` is what the fitted model's own record leaves at the fitted values. One
-Gauss-Newton step, ``d_b = -J_b+ r_b``, is the draw's deviation of all the selected fits' parameters at once
-(their nuisance ones included), so that their correlation is kept. ``J_b`` is the draw's own Jacobian, by a
-forward difference of :data:`~.calibrate.DIFFERENCE` of each parameter's range on the same record (one more
-cut replay per parameter, :class:`Variants`): the Jacobian depends on the record, whose drivers carry noise.
-With the measured record's Jacobian instead, a damping's spread came out 6 % narrower than that of full
-refits of the same 20 draws, and its mean 1.8e-5 off; with each draw's own, within 2.4e-7 of the refits
-(session 21, docs/diagnosis.md).
+inputs). Its residual ``r_b`` is what the fitted model's own record leaves at the fitted values. A
+Gauss-Newton step, ``d_b = -J_b+ r_b``, moves all the selected fits' parameters at once (their nuisance ones
+included), so that their correlation is kept; ``J_b`` is the draw's own Jacobian, by a forward difference of
+:data:`~.calibrate.DIFFERENCE` of each parameter's range on the same record (one more cut replay per
+parameter, :class:`Variants`): the Jacobian depends on the record, whose drivers carry noise. With the
+measured record's Jacobian instead, a damping's spread came out 6 % narrower than that of full refits of the
+same 20 draws, and its mean 1.8e-5 off; with each draw's own, within 2.4e-7 of the refits (session 21,
+docs/diagnosis.md). A second step from there, with the Jacobian there (``NEWTON_STEPS``), gives the draw's
+deviation: on a second-order actuator of the active truncation, whose draws move its frequency by 2 %, one
+step overshot the refits by 7 % (0.019 rad/s, 0.6 of the spread) and two came within 0.5 % of them (session
+23). A draw costs ``NEWTON_STEPS`` (1 + parameters) cut replays.
 
 - Their mean over the draws is the diagnosis's own bias at the fitted values (:attr:`NoiseDraws.bias`). The
   engine subtracts it from each fit of a smooth effect (``Candidate.smooth``; a quantiser's resolution, a
@@ -59,6 +62,7 @@ from fmicpem.diagnosis.records import Record, noise_level
 from fmicpem.diagnosis.replay import PENALTY, Prediction, Replayer, residuals
 
 DRAWS = 50  # the spread's relative standard error is about 1 / sqrt(2 DRAWS) = 10 %
+NEWTON_STEPS = 2  # per draw: one step overshot full refits by 7 % on a second-order actuator, two came within 0.5 %
 STREAM = 0xB007  # the bootstrap's random stream beside the study's seed
 
 
@@ -93,41 +97,62 @@ def simulated_record(record: Record, simulated: Simulated, rng: np.random.Genera
 
 @dataclass
 class Variants:
-    """The effects each draw replays: ``base``, the selected effects as fitted, and ``moved[k]``, ``base``
-    with the selected fits' parameter column ``k`` (the fits' Jacobian columns side by side) moved by
-    ``steps[k]``: :data:`~.calibrate.DIFFERENCE` of its range, backward at its upper bound."""
+    """Where a draw's replays put the selected fits: ``base``, the selected effects as fitted (every one of
+    ``fits``' effects among them); ``fits``, the fits whose parameter columns are moved (each fit's own, then
+    its nuisance ones: the fits' Jacobian columns side by side; kept without their residuals and Jacobians,
+    which a worker does not need); ``widths``, each column's difference step, :data:`~.calibrate.DIFFERENCE`
+    of its range."""
 
     base: Effects
-    moved: list[Effects]
-    steps: np.ndarray
+    fits: list[Fit]
+    widths: np.ndarray
 
     @classmethod
     def of(cls, fits: Sequence[Fit], base: Effects) -> Variants:
         """The variants of ``base`` (which holds every one of ``fits``' effects) for ``fits``' columns."""
-        moved, steps = [], []
-        for fit in fits:
-            lower = np.r_[fit.candidate.lower, fit.nuisance.lower if fit.nuisance is not None else []]
-            upper = np.r_[fit.candidate.upper, fit.nuisance.upper if fit.nuisance is not None else []]
-            for j in range(fit.jac.shape[1]):
-                moved_fit, step = _moved(fit, j, DIFFERENCE * (upper[j] - lower[j]))
-                moved.append(_swap(base, fit.effects, moved_fit.effects))
+        light = [dataclasses.replace(f, residual=np.empty(0), jac=None, realised={}) for f in fits]
+        lower, upper = _bounds(light)
+        return cls(base, light, DIFFERENCE * (upper - lower))
+
+    def at(self, deviation: np.ndarray) -> tuple[np.ndarray, list[Effects], np.ndarray]:
+        """The columns moved by ``deviation`` from their fitted values, within their bounds: that move (after
+        the clipping), the effects there and with each column moved in turn by its width (backward where
+        forward would pass its upper bound), and the steps taken."""
+        fitted = np.concatenate([_columns(f) for f in self.fits])
+        lower, upper = _bounds(self.fits)
+        point = np.clip(fitted + deviation, lower, upper)
+        edges = np.cumsum([0] + [len(_columns(f)) for f in self.fits])
+        placed = [_placed(f, point[i:j]) for f, i, j in zip(self.fits, edges[:-1], edges[1:])]
+        here = self.base
+        for old, new in zip(self.fits, placed):
+            here = _swap(here, old.effects, new.effects)
+        effects, steps = [here], []
+        for fit, i, j in zip(placed, edges[:-1], edges[1:]):
+            for column in range(j - i):
+                moved_fit, step = _moved(fit, column, self.widths[i + column])
+                effects.append(_swap(here, fit.effects, moved_fit.effects))
                 steps.append(step)
-        return cls(base, moved, np.array(steps))
+        return point - fitted, effects, np.array(steps)
 
 
 def draw_deviation(objective: Objective, variants: Variants, simulated: Simulated, seed: int,
                    draw: int) -> np.ndarray | None:
-    """Draw ``draw``'s deviation ``-J_b+ r_b`` of the parameter columns of ``variants`` (module docstring) on its
-    :func:`simulated_record` of ``objective``; None when a replay does not run through (a residual at
+    """Draw ``draw``'s deviation of the parameter columns of ``variants`` on its :func:`simulated_record` of
+    ``objective``: ``NEWTON_STEPS`` Gauss-Newton steps ``-J+ r`` from the fitted values, each with the
+    Jacobian where it starts (module docstring); None when a replay does not run through (a residual at
     :data:`~.replay.PENALTY`)."""
     rep = objective.replayer
     record = simulated_record(objective.record, simulated, np.random.default_rng([seed, STREAM, draw]))
-    runs = [residuals(record, rep.cut(record, e), rep.compared, objective.scales, objective.mask)
-            for e in [variants.base, *variants.moved]]
-    if not all(np.all(np.abs(r) < PENALTY) for r in runs):
-        return None
-    jac = np.column_stack([(r - runs[0]) / h for r, h in zip(runs[1:], variants.steps)])
-    return -np.linalg.pinv(jac) @ runs[0]
+    deviation = np.zeros(len(variants.widths))
+    for _ in range(NEWTON_STEPS):
+        start, effects, steps = variants.at(deviation)
+        runs = [residuals(record, rep.cut(record, e), rep.compared, objective.scales, objective.mask)
+                for e in effects]
+        if not all(np.all(np.abs(r) < PENALTY) for r in runs):
+            return None
+        jac = np.column_stack([(r - runs[0]) / h for r, h in zip(runs[1:], steps)])
+        deviation = start - np.linalg.pinv(jac) @ runs[0]
+    return deviation
 
 
 def bootstrapped(fit: Fit) -> bool:
@@ -219,6 +244,24 @@ def _swap(effects: Effects, old: Effects, new: Effects) -> Effects:
             raise ValueError(f"{o.kind} at {o.location} is not among the effects replayed")
         items[items.index(o)] = n
     return Effects(items)
+
+
+def _columns(fit: Fit) -> np.ndarray:
+    """``fit``'s parameter columns: its own values, then its nuisance ones."""
+    return np.r_[fit.x, fit.nuisance_x if fit.nuisance is not None else []]
+
+
+def _bounds(fits: Sequence[Fit]) -> tuple[np.ndarray, np.ndarray]:
+    """The lower and upper bounds of ``fits``' parameter columns, side by side."""
+    lower = [np.r_[f.candidate.lower, f.nuisance.lower if f.nuisance is not None else []] for f in fits]
+    upper = [np.r_[f.candidate.upper, f.nuisance.upper if f.nuisance is not None else []] for f in fits]
+    return np.concatenate(lower), np.concatenate(upper)
+
+
+def _placed(fit: Fit, columns: np.ndarray) -> Fit:
+    """``fit`` with its parameter columns (:func:`_columns`) set to ``columns``."""
+    own = len(fit.x)
+    return dataclasses.replace(fit, x=columns[:own], nuisance_x=columns[own:] if fit.nuisance is not None else None)
 
 
 def _moved(fit: Fit, column: int, step: float) -> tuple[Fit, float]:
