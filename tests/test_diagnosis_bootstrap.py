@@ -138,6 +138,23 @@ def test_a_draws_step_is_the_full_refit_of_its_record(fitted):
         assert abs(fit.x[0] + deviation[0] - refit.x[0]) < 0.01 * abs(moved), (b, deviation, moved)
 
 
+def test_a_fit_that_is_not_smooth_takes_one_step_per_draw(fitted, monkeypatch):
+    """A quantiser's cost jumps with its resolution, so the finite differences straddle its jumps and a second
+    step from them wanders (on the oscillators' quantiser full refits scatter 1.3e-4, one step spreads
+    2.0e-4, two 3.5e-4). A fit marked not smooth must get exactly the one-step deviation whatever
+    ``NEWTON_STEPS`` is; the same fit marked smooth gets two steps, which differ from one (here slightly:
+    the stiffness's cost is nearly quadratic in k)."""
+    o, fit = fitted
+    rough = dataclasses.replace(fit, candidate=dataclasses.replace(fit.candidate, smooth=False))
+    simulated = simulate(o.replayer, o.record, fit.effects)
+    two = draw_deviation(o, Variants.of([rough], fit.effects), simulated, 7, 0)
+    smooth_two = draw_deviation(o, Variants.of([fit], fit.effects), simulated, 7, 0)
+    monkeypatch.setattr(bootstrap, "NEWTON_STEPS", 1)
+    one = draw_deviation(o, Variants.of([fit], fit.effects), simulated, 7, 0)
+    assert np.array_equal(two, one)
+    assert not np.array_equal(smooth_two, one)
+
+
 def test_linearised_closed_loop_predictions_match_runs_at_the_drawn_parameters(setting, fitted):
     """The gap reduction's interval uses the closed loop linearised in the parameters by a secant one spread
     long; at three draws it must agree with closed-loop runs at the drawn k to 2 % of how far those runs move

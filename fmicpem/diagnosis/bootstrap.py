@@ -23,8 +23,12 @@ measured record's Jacobian instead, a damping's spread came out 6 % narrower tha
 same 20 draws, and its mean 1.8e-5 off; with each draw's own, within 2.4e-7 of the refits (session 21,
 docs/diagnosis.md). A second step from there, with the Jacobian there (``NEWTON_STEPS``), gives the draw's
 deviation: on a second-order actuator of the active truncation, whose draws move its frequency by 2 %, one
-step overshot the refits by 7 % (0.019 rad/s, 0.6 of the spread) and two came within 0.5 % of them (session
-23). A draw costs ``NEWTON_STEPS`` (1 + parameters) cut replays.
+step overshot full refits of the draw records by 4-9 % of their move (in the frequency's mean over 10 draws,
+0.019 rad/s, 0.6 of its spread), two missed them by at most 0.6 % (six draws on two records, session 23). A
+draw costs ``NEWTON_STEPS`` (1 + parameters) cut replays. Where a selected fit is not smooth in its
+parameters (``Candidate.smooth`` False: a quantiser's resolution), a draw takes one step: the finite
+differences straddle the jumps of its cost, and a second step from them wanders further. On the oscillators'
+quantiser (10 draws) full refits scatter 1.3e-4, one step spreads 2.0e-4 about zero and two 3.5e-4.
 
 - Their mean over the draws is the diagnosis's own bias at the fitted values (:attr:`NoiseDraws.bias`). The
   engine subtracts it from each fit of a smooth effect (``Candidate.smooth``; a quantiser's resolution, a
@@ -62,7 +66,7 @@ from fmicpem.diagnosis.records import Record, noise_level
 from fmicpem.diagnosis.replay import PENALTY, Prediction, Replayer, residuals
 
 DRAWS = 50  # the spread's relative standard error is about 1 / sqrt(2 DRAWS) = 10 %
-NEWTON_STEPS = 2  # per draw: one step overshot full refits by 7 % on a second-order actuator, two came within 0.5 %
+NEWTON_STEPS = 2  # per draw: one step missed full refits by up to 9 % on a second-order actuator, two by 0.6 %
 STREAM = 0xB007  # the bootstrap's random stream beside the study's seed
 
 
@@ -139,12 +143,12 @@ def draw_deviation(objective: Objective, variants: Variants, simulated: Simulate
                    draw: int) -> np.ndarray | None:
     """Draw ``draw``'s deviation of the parameter columns of ``variants`` on its :func:`simulated_record` of
     ``objective``: ``NEWTON_STEPS`` Gauss-Newton steps ``-J+ r`` from the fitted values, each with the
-    Jacobian where it starts (module docstring); None when a replay does not run through (a residual at
-    :data:`~.replay.PENALTY`)."""
+    Jacobian where it starts, or one where a fit is not smooth in its parameters (module docstring); None
+    when a replay does not run through (a residual at :data:`~.replay.PENALTY`)."""
     rep = objective.replayer
     record = simulated_record(objective.record, simulated, np.random.default_rng([seed, STREAM, draw]))
     deviation = np.zeros(len(variants.widths))
-    for _ in range(NEWTON_STEPS):
+    for _ in range(NEWTON_STEPS if all(f.candidate.smooth for f in variants.fits) else 1):
         start, effects, steps = variants.at(deviation)
         runs = [residuals(record, rep.cut(record, e), rep.compared, objective.scales, objective.mask)
                 for e in effects]
