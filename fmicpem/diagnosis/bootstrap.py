@@ -271,13 +271,11 @@ def _placed(fit: Fit, columns: np.ndarray) -> Fit:
 def _moved(fit: Fit, column: int, step: float) -> tuple[Fit, float]:
     """``fit`` with its parameter ``column`` (its nuisance ones after its own) moved by ``step``, or by
     ``-step`` where that would pass its upper bound, and the step taken."""
-    own = column < len(fit.x)
-    index = column if own else column - len(fit.x)
-    values = (fit.x if own else fit.nuisance_x).copy()
-    if values[index] + step > (fit.candidate if own else fit.nuisance).upper[index]:
+    values = _columns(fit)
+    if values[column] + step > _bounds([fit])[1][column]:
         step = -step
-    values[index] += step
-    return dataclasses.replace(fit, **{"x" if own else "nuisance_x": values}), step
+    values[column] += step
+    return _placed(fit, values), step
 
 
 def draw_predictions(replayer: Replayer, record: Record, effects: Effects, after: Prediction,

@@ -18,6 +18,7 @@ from collections.abc import Sequence
 BIC_MARGIN = 10.0
 HELD_OUT_TIE = 0.02  # held-out errors within 2 % do not decide: fewer parameters, then the lower BIC, do
 
+
 def close_to_best(rows: Sequence[dict]) -> list[dict]:
     """The rows whose ``delta_bic`` is within ``BIC_MARGIN`` of the lowest, or whose held-out error ratio
     (``held_out``) is within ``HELD_OUT_TIE`` of the lowest."""
