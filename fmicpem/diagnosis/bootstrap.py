@@ -60,7 +60,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fmicpem.diagnosis.calibrate import DIFFERENCE, Fit, Objective
+from fmicpem.diagnosis.calibrate import Fit, Objective, difference_step
 from fmicpem.diagnosis.effects import Effects
 from fmicpem.diagnosis.records import Record, noise_level
 from fmicpem.diagnosis.replay import PENALTY, Prediction, Replayer, residuals
@@ -104,24 +104,25 @@ class Variants:
     """Where a draw's replays put the selected fits: ``base``, the selected effects as fitted (every one of
     ``fits``' effects among them); ``fits``, the fits whose parameter columns are moved (each fit's own, then
     its nuisance ones: the fits' Jacobian columns side by side; kept without their residuals and Jacobians,
-    which a worker does not need); ``widths``, each column's difference step, :data:`~.calibrate.DIFFERENCE`
-    of its range."""
+    which a worker does not need)."""
 
     base: Effects
     fits: list[Fit]
-    widths: np.ndarray
 
     @classmethod
     def of(cls, fits: Sequence[Fit], base: Effects) -> Variants:
         """The variants of ``base`` (which holds every one of ``fits``' effects) for ``fits``' columns."""
-        light = [dataclasses.replace(f, residual=np.empty(0), jac=None, realised={}) for f in fits]
-        lower, upper = _bounds(light)
-        return cls(base, light, DIFFERENCE * (upper - lower))
+        return cls(base, [dataclasses.replace(f, residual=np.empty(0), jac=None, realised={}) for f in fits])
+
+    @property
+    def size(self) -> int:
+        """The number of parameter columns."""
+        return sum(len(_columns(f)) for f in self.fits)
 
     def at(self, deviation: np.ndarray) -> tuple[np.ndarray, list[Effects], np.ndarray]:
         """The columns moved by ``deviation`` from their fitted values, within their bounds: that move (after
-        the clipping), the effects there and with each column moved in turn by its width (backward where
-        forward would pass its upper bound), and the steps taken."""
+        the clipping), the effects there and with each column moved in turn by its finite-difference step
+        (:func:`~.calibrate.difference_step`), and the steps taken."""
         fitted = np.concatenate([_columns(f) for f in self.fits])
         lower, upper = _bounds(self.fits)
         point = np.clip(fitted + deviation, lower, upper)
@@ -133,7 +134,8 @@ class Variants:
         effects, steps = [here], []
         for fit, i, j in zip(placed, edges[:-1], edges[1:]):
             for column in range(j - i):
-                moved_fit, step = _moved(fit, column, self.widths[i + column])
+                k = i + column
+                moved_fit, step = _moved(fit, column, difference_step(point[k], lower[k], upper[k]))
                 effects.append(_swap(here, fit.effects, moved_fit.effects))
                 steps.append(step)
         return point - fitted, effects, np.array(steps)
@@ -147,7 +149,7 @@ def draw_deviation(objective: Objective, variants: Variants, simulated: Simulate
     when a replay does not run through (a residual at :data:`~.replay.PENALTY`)."""
     rep = objective.replayer
     record = simulated_record(objective.record, simulated, np.random.default_rng([seed, STREAM, draw]))
-    deviation = np.zeros(len(variants.widths))
+    deviation = np.zeros(variants.size)
     for _ in range(NEWTON_STEPS if all(f.candidate.smooth for f in variants.fits) else 1):
         start, effects, steps = variants.at(deviation)
         runs = [residuals(record, rep.cut(record, e), rep.compared, objective.scales, objective.mask)
