@@ -245,6 +245,27 @@ def test_signal_loss_events_are_found_and_their_parameters_estimated(study, tmp_
         assert np.array_equal(twin.statistics(theta), process.statistics(theta))
 
 
+def test_simulated_loss_records_are_searched_with_the_records_threshold(study, tmp_path):
+    """LossProcess prices the events of every simulated record with the measured record's noise level
+    (hold_noise), not with each simulated record's own: on a noise-free record that level is the
+    high-frequency content of the record's own losses, which changes from one realisation to the next, and
+    with each record's own the probability came out low (docs/diagnosis.md, Limits). Checked on a
+    noise-free record: the process holds the record's level, and its statistics follow the price it holds
+    (a hundred times the price finds fewer events in the same simulated records)."""
+    from fmicpem.diagnosis.events import LossProcess, hold_noise, signal_loss_fits
+
+    loss = Effect("signal_loss", "chain:actuator", {"probability": 0.005, "rate": 10.0})
+    objective = _objective(study, make_record(study, Effects([loss]), tmp_path / "r.csv", seed=1, duration=30,
+                                              noise=0.0))
+    (fit,) = signal_loss_fits(objective, Effects(), ["chain:actuator"])
+    process = LossProcess(objective, Effects(), fit, seed=0)
+    assert process.noise == hold_noise(objective.record, objective.last_stage("chain:actuator"), objective.scales)
+    theta = np.log(fit.x)
+    count = np.exp(process.statistics(theta)[0])
+    process.noise *= 100
+    assert np.exp(process.statistics(theta)[0]) < 0.9 * count, count
+
+
 def test_drift_is_estimated_and_a_clean_record_shows_none(study, tmp_path):
     """A withheld first-order Markov drift of the force sensor (rate 0.2 1/s, std 0.1 N): found on the sensor
     chain with rate and std within their intervals; on a record without it no drift is found anywhere."""

@@ -70,10 +70,18 @@ class Holds:
         return len(self.starts) / self.n_steps, 1 / (float(np.mean(self.lengths) - 0.5) * self.dt)
 
 
+def hold_noise(record: Record, signals: list[str], scales: dict[str, float]) -> float:
+    """sigma^2 of an event's price in :func:`detect_holds`: the sum over ``signals`` of their noise levels
+    (:func:`~.records.noise_level`) squared, each in units of its error scale."""
+    return sum((noise_level(record.signals[s], record.dt) / scales[s]) ** 2 for s in signals)
+
+
 def detect_holds(record: Record, predicted: dict[str, np.ndarray], signals: list[str], scales: dict[str, float],
-                 location: str, mask: np.ndarray | None = None, margin: float = 10.0) -> Holds:
+                 location: str, mask: np.ndarray | None = None, margin: float = 10.0,
+                 noise: float | None = None) -> Holds:
     """Hold events on the chain whose logged outputs are ``signals`` (shared by its components), given the
-    prediction without loss; see the module docstring. ``mask``: the samples that may be used."""
+    prediction without loss; see the module docstring. ``mask``: the samples that may be used; ``noise``:
+    sigma^2 of the price (default: the record's own, :func:`hold_noise`)."""
     n = len(record.time)
     dt = record.dt
     longest = int(np.clip(MAX_HOLD / dt, 1, MAX_STEPS))
@@ -82,7 +90,7 @@ def detect_holds(record: Record, predicted: dict[str, np.ndarray], signals: list
     y = np.column_stack([predicted[s] / scales[s] for s in signals])
     keep &= np.isfinite(m).all(axis=1)
     m = np.where(keep[:, None], m, 0.0)
-    sigma2 = sum((noise_level(record.signals[s], dt) / scales[s]) ** 2 for s in signals)
+    sigma2 = hold_noise(record, signals, scales) if noise is None else noise
     threshold = (2 * np.log(max(keep.sum(), 2)) + margin) * max(sigma2, 1e-300)
     base = np.sum((m - y) ** 2, axis=1) * keep
     # gain[s, l]: RSS saved by holding y[s - 1] over steps s .. s + l (l = 0 .. longest - 1)
@@ -150,11 +158,11 @@ LOSS_STEPS = 4  # chord-Newton steps at most
 
 
 def simulate_loss(objective: Objective, others: Effects, base: Prediction, location: str, probability: float,
-                  rate: float, seed: np.random.SeedSequence) -> np.ndarray:
+                  rate: float, seed: np.random.SeedSequence, noise: float) -> np.ndarray:
     """The lengths [steps] of the events :func:`detect_holds` finds at ``location`` in one record simulated
     with a loss realisation drawn at (``probability``, ``rate``) from ``seed`` by the ``signal_loss`` block:
     ``record + closed(others + drawn) - base``, ``base`` the closed loop with the events found in the record
-    (see :class:`LossProcess`)."""
+    (see :class:`LossProcess`), each event priced with ``noise`` (the record's)."""
     rep, record = objective.replayer, objective.record
     block = SignalLoss(min(probability, 0.5), rate)  # a chord-Newton trial may overshoot; the block needs < 1
     block.positions(record.dt, len(record.time) - 1, seed)
@@ -163,7 +171,7 @@ def simulate_loss(objective: Objective, others: Effects, base: Prediction, locat
     signals = {s: v + closed[s] - base[s] if s in closed else v for s, v in record.signals.items()}
     simulated = Record(None, record.time, signals, record.columns)
     return detect_holds(simulated, rep.cut(simulated, others), objective.last_stage(location), objective.scales,
-                        location, objective.mask).lengths
+                        location, objective.mask, noise=noise).lengths
 
 
 @dataclass
@@ -176,11 +184,18 @@ class LossProcess:
     A simulated record is the measured one plus what the closed loop changes when the found events are
     replaced by a drawn realisation (:func:`simulate_loss`), so it keeps the record's own noise and the
     losses too small to be found; its cut replay with ``others`` is the prediction the search compares it
-    with, as in the record. Draws: :data:`LOSS_SIMULATIONS` records from ``SeedSequence(seed)``, the same
-    for every trial (common random numbers: the statistics are a deterministic function of the
-    parameters, whichever process computes them). ``simulate``: runs a list of :func:`simulate_loss`
-    argument tuples (without the objective) and returns their results in order (default: here, one after
-    the other; the engine passes its workers')."""
+    with, as in the record, and the search prices its events with the record's noise level
+    (:func:`hold_noise`), so that every record is searched with one threshold. (A noise-free record's
+    noise level is the high-frequency content of its own losses, which differs from one realisation to the
+    next: six simulated records of one active-truncation record were priced at 0.65-1.23 times its own
+    level. With each simulated record's own level, the probability of ten 400 s records came out 11 % low
+    on average, against 7 % with the record's: ``python benchmarks/loss_process_seeds.py``.)
+
+    Draws: :data:`LOSS_SIMULATIONS` records from ``SeedSequence(seed)``, the same for every trial (common
+    random numbers: the statistics are a deterministic function of the parameters, whichever process
+    computes them). ``simulate``: runs a list of :func:`simulate_loss` argument tuples (without the
+    objective) and returns their results in order (default: here, one after the other; the engine passes
+    its workers')."""
 
     objective: Objective
     others: Effects
@@ -194,13 +209,15 @@ class LossProcess:
         self.location = hold.location
         self.lengths = np.rint(np.asarray(hold.params["durations"]) / self.objective.record.dt + 0.5).astype(int)
         self.base = self.objective.replayer.closed_loop(self.objective.record, self.others + [hold])
+        self.noise = hold_noise(self.objective.record, self.objective.last_stage(self.location),
+                                self.objective.scales)
         self.runs = 0
 
     def statistics(self, log_theta: np.ndarray) -> np.ndarray:
         """ln(events found per record), ln(their mean length [steps]) over the simulated records at
         ln(probability, rate)."""
         probability, rate = np.exp(log_theta)
-        tasks = [(self.others, self.base, self.location, probability, rate, child)
+        tasks = [(self.others, self.base, self.location, probability, rate, child, self.noise)
                  for child in np.random.SeedSequence(self.seed).spawn(self.simulations)]
         found = (self.simulate or (lambda ts: [simulate_loss(self.objective, *t) for t in ts]))(tasks)
         self.runs += len(tasks)

@@ -130,7 +130,7 @@ class Workers:
             self.held[i].remember(effects, rss)
 
     def simulate_losses(self, tasks: Sequence[tuple]) -> list:
-        """:func:`~.events.simulate_loss` of each ``(others, base, location, probability, rate, seed)``, in
+        """:func:`~.events.simulate_loss` of each ``(others, base, location, probability, rate, seed, noise)``, in
         order (:class:`~.events.LossProcess`)."""
         return self._map("loss", [(args[1:], args[0]) for args in tasks], None)
 
