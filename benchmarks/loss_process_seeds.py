@@ -6,8 +6,8 @@ Run: ``python benchmarks/loss_process_seeds.py [--system active_truncation] [--d
 For each seed 0 .. ``--seeds`` - 1, the suite's ``actuator_signal_loss`` case of ``--system``
 (:func:`fmicpem.diagnosis.synthetic.case`) gets a calibration record of ``--duration`` seconds with that seed
 (its noise and its loss realisation), the hold events are searched on the actuator chain
-(:func:`~fmicpem.diagnosis.events.signal_loss_fits`), and the loss process behind them is estimated by the
-diagnosis's indirect inference (:class:`~fmicpem.diagnosis.events.LossProcess`, its simulations seeded with
+(:func:`~fmicpem.diagnosis.loss.signal_loss_fits`), and the loss process behind them is estimated by the
+diagnosis's indirect inference (:class:`~fmicpem.diagnosis.loss.LossProcess`, its simulations seeded with
 the record's seed, so that the records' errors are independent). The script prints per record the events
 drawn and found, the estimates with their 95 % intervals, their errors against the parameters that drew the
 realisation and against what the realisation holds (:func:`~fmicpem.diagnosis.synthetic.realised_parameters`),
@@ -34,7 +34,7 @@ import pandas as pd
 from fmicpem.diagnosis import synthetic
 from fmicpem.diagnosis.calibrate import Objective
 from fmicpem.diagnosis.effects import Effects
-from fmicpem.diagnosis.events import LossProcess, signal_loss_fits
+from fmicpem.diagnosis.loss import LossProcess, signal_loss_fits
 from fmicpem.diagnosis.records import read_record
 from fmicpem.diagnosis.replay import Replayer, error_scales
 from fmicpem.diagnosis.setup import read_setup

@@ -12,7 +12,7 @@ parameters, record length, dt, and the number of components of its chain), this 
 often the estimate is within the issue's 10 % (noise-free) and 20 % (1 % noise) of the value that drew it.
 
 For a drift it also fits ``--fits`` realisations (seeds as above) with the diagnosis's own likelihood
-(:class:`fmicpem.diagnosis.events.DriftLikelihood`, as ``drift_fits`` runs it) on the drawn path without and
+(:class:`fmicpem.diagnosis.drift.DriftLikelihood`, as ``drift_fits`` runs it) on the drawn path without and
 with white noise of the suite's 1 % level (:data:`NOISE_RATIO`), and prints how often its reported 95 %
 intervals hold the value that drew the realisation. The fits run on ``--workers`` processes; each realisation
 has its own seed, so the numbers do not depend on the number of workers.
@@ -26,7 +26,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from fmicpem.artefacts import ArtefactChain, ArtefactSpec
-from fmicpem.diagnosis.events import DriftLikelihood, drift_rate_bias
+from fmicpem.diagnosis.drift import DriftLikelihood, drift_rate_bias
 from fmicpem.diagnosis.synthetic import CASES, RANDOM_KINDS, drift_estimate, loss_estimate
 from fmicpem.study import load_study
 

@@ -223,7 +223,7 @@ def test_signal_loss_events_are_found_and_their_parameters_estimated(study, tmp_
     (LossProcess) corrects that: both parameters come out within their 95 % intervals and within 30 %
     (a 30 s record has about 20 detectable losses), and its simulations give the same numbers on 2
     workers as in this process."""
-    from fmicpem.diagnosis.events import LossProcess, signal_loss_fits
+    from fmicpem.diagnosis.loss import LossProcess, signal_loss_fits
 
     loss = Effect("signal_loss", "chain:actuator", {"probability": 0.005, "rate": 10.0})
     objective = _objective(study, make_record(study, Effects([loss]), tmp_path / "r.csv", seed=1, duration=30,
@@ -252,7 +252,7 @@ def test_simulated_loss_records_are_searched_with_the_records_threshold(study, t
     with each record's own the probability came out low (docs/diagnosis.md, Limits). Checked on a
     noise-free record: the process holds the record's level, and its statistics follow the price it holds
     (a hundred times the price finds fewer events in the same simulated records)."""
-    from fmicpem.diagnosis.events import LossProcess, hold_noise, signal_loss_fits
+    from fmicpem.diagnosis.loss import LossProcess, hold_noise, signal_loss_fits
 
     loss = Effect("signal_loss", "chain:actuator", {"probability": 0.005, "rate": 10.0})
     objective = _objective(study, make_record(study, Effects([loss]), tmp_path / "r.csv", seed=1, duration=30,
@@ -269,7 +269,7 @@ def test_simulated_loss_records_are_searched_with_the_records_threshold(study, t
 def test_drift_is_estimated_and_a_clean_record_shows_none(study, tmp_path):
     """A withheld first-order Markov drift of the force sensor (rate 0.2 1/s, std 0.1 N): found on the sensor
     chain with rate and std within their intervals; on a record without it no drift is found anywhere."""
-    from fmicpem.diagnosis.events import drift_fits
+    from fmicpem.diagnosis.drift import drift_fits
 
     drift = Effect("drift", "chain:sensor", {"rate": 0.2, "std": 0.1})
     objective = _objective(study, make_record(study, Effects([drift]), tmp_path / "d.csv", seed=1, duration=30,
@@ -322,7 +322,7 @@ def test_a_noise_free_drift_is_estimated_as_its_realisation_holds():
     paths themselves (both corrected for the same small-sample bias)."""
     from fmicpem.artefacts import ArtefactSpec
     from fmicpem.diagnosis.effects import apply_chain
-    from fmicpem.diagnosis.events import drift_fits
+    from fmicpem.diagnosis.drift import drift_fits
     from fmicpem.diagnosis.synthetic import drift_estimate
 
     dt, n, noise = 5e-3, 12001, np.array([1e-9, 1e-9])
@@ -339,7 +339,7 @@ def test_a_drift_on_a_two_component_chain_is_estimated_with_one_std_for_both():
     component's drift (correlation > 0.95). Without the drift nothing is found."""
     from fmicpem.artefacts import ArtefactSpec
     from fmicpem.diagnosis.effects import apply_chain
-    from fmicpem.diagnosis.events import drift_fits
+    from fmicpem.diagnosis.drift import drift_fits
 
     dt, n, noise = 0.1, 8001, np.array([0.5, 1.0])
     drift = apply_chain([ArtefactSpec("drift", {"rate": 0.1, "std": 2.0})], np.zeros((n, 2)), dt, 5, "truth")

@@ -14,7 +14,7 @@ import pytest
 from fmicpem.diagnosis.calibrate import Fit, Objective, calibrate
 from fmicpem.diagnosis.candidates import library
 from fmicpem.diagnosis.effects import Effects
-from fmicpem.diagnosis.events import drift_fits
+from fmicpem.diagnosis.drift import drift_fits
 from fmicpem.diagnosis.forward import ambiguities, statistics_row
 from fmicpem.diagnosis.heldout import ClosedLoopGap, HeldOut, sample_lengths
 from fmicpem.diagnosis.records import read_record

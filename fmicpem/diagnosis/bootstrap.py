@@ -36,7 +36,7 @@ quantiser (10 draws) full refits scatter 1.3e-4, one step spreads 2.0e-4 about z
   bootstrap bias correction: it assumes the bias changes little between the fit and the truth.
 - Their root mean square about that mean (about zero where nothing is corrected) is the parameters' spread
   over measurement noise (``Fit.noise_sd``); the reported interval is the wider of it and the least-squares
-  one, around the corrected value. Drifts and signal losses keep their own intervals (:mod:`.events`).
+  one, around the corrected value. Drifts and signal losses keep their own intervals (:mod:`.drift`, :mod:`.loss`).
 
 The gap reduction's interval (:func:`draw_predictions`): the closed-loop replay with the selected effects is
 linearised in each parameter by a secant one spread long; each draw's prediction is that linearisation at

@@ -29,7 +29,7 @@ from fmicpem.fmu.instance import read_description
 STOCHASTIC = {
     "noise": "white noise only adds variance: it cannot reduce a residual and is part of the null model",
     "signal_loss": "looked for as hold events only where the cut replay predicts the logged output "
-                   "(a replayed chain or a logged output; fmicpem.diagnosis.events)",
+                   "(a replayed chain or a logged output; fmicpem.diagnosis.loss)",
     "drift": "looked for (as a last resort, when no other effect is significant) only on replayed chains: "
              "an FMU output replayed open loop from logged inputs wanders by itself",
 }
@@ -139,7 +139,7 @@ def library(replayer: Replayer, record: Record) -> Library:
             place, _, target = location.partition(":")
             last = place == "output" or replayer.chain_of(target) is not None
             if (kind == "signal_loss" and last) or (kind == "drift" and place != "output" and last):
-                continue  # random effects, looked for by fmicpem.diagnosis.events
+                continue  # random effects, looked for by fmicpem.diagnosis.loss and .drift
             if kind in STOCHASTIC:
                 skipped.append({"effect": kind, "location": location, "reason": STOCHASTIC[kind]})
                 continue

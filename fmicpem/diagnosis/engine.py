@@ -57,7 +57,7 @@ from fmicpem.diagnosis.calibrate import Fit, Objective, intervals, standard_devi
 from fmicpem.diagnosis.candidates import Library, library
 from fmicpem.diagnosis.closecall import BIC_MARGIN
 from fmicpem.diagnosis.effects import Effects
-from fmicpem.diagnosis.events import LossProcess
+from fmicpem.diagnosis.loss import LossProcess
 from fmicpem.diagnosis.forward import HELD_OUT_GAIN, ForwardSearch, statistics_row
 from fmicpem.diagnosis.heldout import (ClosedLoopGap, HeldOut, closed_loop_gaps, mean_gap, realise_held,
                                       sample_lengths)
@@ -191,7 +191,7 @@ class Diagnosis:
         return selected, fixed, rows, pruned
 
     def _estimate_loss(self, workers: Workers, fit: Fit, others: Effects) -> None:
-        """The loss process behind a selected signal loss (:class:`~.events.LossProcess`, its simulations on
+        """The loss process behind a selected signal loss (:class:`~.loss.LossProcess`, its simulations on
         ``workers``) as its parameters."""
         seed = self.study.settings.seed
         self.progress(f"estimating the loss process of {fit.candidate.label} on simulated records")

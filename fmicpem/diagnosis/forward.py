@@ -21,7 +21,8 @@ from fmicpem.diagnosis.calibrate import Fit, Objective, calibrate, delta_bic, ef
 from fmicpem.diagnosis.closecall import BIC_MARGIN, HELD_OUT_TIE
 from fmicpem.diagnosis.candidates import Library, places
 from fmicpem.diagnosis.effects import Effects
-from fmicpem.diagnosis.events import drift_fits, signal_loss_fits
+from fmicpem.diagnosis.drift import drift_fits
+from fmicpem.diagnosis.loss import signal_loss_fits
 from fmicpem.diagnosis.heldout import ClosedLoopGap, HeldOut
 from fmicpem.diagnosis.parallel import Workers
 

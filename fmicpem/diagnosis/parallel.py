@@ -27,7 +27,7 @@ from fmicpem.diagnosis.bootstrap import Simulated, Variants, draw_deviation
 from fmicpem.diagnosis.calibrate import Fit, Objective, calibrate, screen
 from fmicpem.diagnosis.candidates import Candidate
 from fmicpem.diagnosis.effects import Effects
-from fmicpem.diagnosis.events import simulate_loss
+from fmicpem.diagnosis.loss import simulate_loss
 from fmicpem.execution.backends import close_dask, dask_client, is_dask, spawned_pool, unknown_executor
 
 _OBJECTIVE: Objective | None = None
@@ -42,7 +42,7 @@ def _start(blob: bytes) -> None:
 
 def _task(what: str, candidate: Candidate | int, fixed: Effects, extra) -> tuple[object, int]:  # noqa: ANN001
     """One screening, calibration, held-out error (``candidate`` is then the held-out record's index),
-    simulated signal-loss record (``candidate``: the arguments of :func:`~.events.simulate_loss` after the
+    simulated signal-loss record (``candidate``: the arguments of :func:`~.loss.simulate_loss` after the
     effects) or bootstrap draw (``candidate``: its index, ``extra``: the variants, the simulated record and the
     seed; :func:`~.bootstrap.draw_deviation`, ``fixed`` unused)
     on the worker's copies, and the replays it took."""
@@ -130,8 +130,8 @@ class Workers:
             self.held[i].remember(effects, rss)
 
     def simulate_losses(self, tasks: Sequence[tuple]) -> list:
-        """:func:`~.events.simulate_loss` of each ``(others, base, location, probability, rate, seed, noise)``, in
-        order (:class:`~.events.LossProcess`)."""
+        """:func:`~.loss.simulate_loss` of each ``(others, base, location, probability, rate, seed, noise)``, in
+        order (:class:`~.loss.LossProcess`)."""
         return self._map("loss", [(args[1:], args[0]) for args in tasks], None)
 
     def draw_deviations(self, variants: Variants, simulated: Simulated, seed: int, draws: int) -> list:

@@ -19,7 +19,8 @@ from dataclasses import dataclass
 from fmicpem.diagnosis.calibrate import Fit, Objective, calibrate, effective_size, intervals
 from fmicpem.diagnosis.closecall import BIC_MARGIN, HELD_OUT_TIE, choose, close_to_best
 from fmicpem.diagnosis.effects import Effects
-from fmicpem.diagnosis.events import drift_fits, signal_loss_fits
+from fmicpem.diagnosis.drift import drift_fits
+from fmicpem.diagnosis.loss import signal_loss_fits
 from fmicpem.diagnosis.heldout import realise_held
 
 Row = Callable[..., dict]  # (fit, held, rss_now, held_now, n_eff) -> the engine's candidate row

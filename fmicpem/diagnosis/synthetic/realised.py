@@ -9,7 +9,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from fmicpem.diagnosis.events import drift_rate_bias
+from fmicpem.diagnosis.drift import drift_rate_bias
 from fmicpem.diagnosis.synthetic.cases import SyntheticCase
 from fmicpem.diagnosis.synthetic.generator import record_realisation
 from fmicpem.diagnosis.synthetic.scoring import true_keys
@@ -67,7 +67,7 @@ def realised_parameters(case: SyntheticCase) -> dict[tuple[str, str], dict[str, 
 def drift_estimate(d: np.ndarray, dt: float) -> dict[str, float]:
     """Rate [1/s] and std of a drift path ``d`` (samples x components, one rate for all) on the grid ``dt``:
     ``-ln(phi) / dt`` with phi the least-squares lag-1 coefficient, less its small-sample bias (as the
-    diagnosis's: :func:`~fmicpem.diagnosis.events.drift_rate_bias`), and the RMS of d."""
+    diagnosis's: :func:`~fmicpem.diagnosis.drift.drift_rate_bias`), and the RMS of d."""
     phi = float(np.sum(d[1:] * d[:-1]) / np.sum(d[:-1] ** 2))
     return {"rate": -math.log(phi) / dt - drift_rate_bias(d.size, dt), "std": float(np.sqrt(np.mean(d ** 2)))}
 
