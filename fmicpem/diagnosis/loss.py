@@ -5,7 +5,7 @@ output is predicted by the cut replay (:mod:`.replay`), a loss from step s to e 
 staying near the predicted value at s - 1 while the prediction moves on. :func:`detect_holds` finds the
 events greedily: the (start, length) pair whose hold lowers the residual sum of squares most, accepted
 while that gain exceeds the information criterion's price of two parameters per event, ``(2 ln n +
-margin) sigma^2`` with sigma the channels' noise level (:func:`~.records.noise_level`). The realisation is
+margin) sigma^2`` with sigma the channels' noise level (:func:`hold_noise`). The realisation is
 replayed as a deterministic ``hold`` artefact; on a validation record the events are found again (they are
 random), with the same rule.
 
