@@ -57,7 +57,7 @@ from fmicpem.diagnosis.calibrate import Fit, Objective, intervals, standard_devi
 from fmicpem.diagnosis.candidates import Library, library
 from fmicpem.diagnosis.closecall import BIC_MARGIN
 from fmicpem.diagnosis.effects import Effects
-from fmicpem.diagnosis.loss import LossProcess
+from fmicpem.diagnosis.loss import LOSS_STEPS, LOSS_TOLERANCE, LossProcess
 from fmicpem.diagnosis.forward import HELD_OUT_GAIN, ForwardSearch, statistics_row
 from fmicpem.diagnosis.heldout import (ClosedLoopGap, HeldOut, closed_loop_gaps, mean_gap, realise_held,
                                       sample_lengths)
@@ -205,6 +205,9 @@ class Diagnosis:
         fit.interval = np.array([[p[n]["low"], p[n]["high"]] for n in fit.candidate.names])
         fit.note = (f"{fit.events} loss events found in the calibration record; probability and rate from "
                     f"{process.runs} closed-loop simulated records (indirect inference, seed {seed})")
+        if process.mismatch >= LOSS_TOLERANCE:
+            fit.note += (f"; their statistics still differ from the record's by {process.mismatch:.1%} (ln) after "
+                         f"{LOSS_STEPS} steps")
 
     def _noise_bootstrap(self, workers: Workers, objective: Objective, selected: list[Fit], rows: list[dict],
                          fixed: Effects) -> NoiseDraws:

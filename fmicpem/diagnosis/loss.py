@@ -148,7 +148,7 @@ def signal_loss_fits(objective: Objective, fixed: Effects, locations: list[str])
 
 LOSS_SIMULATIONS = 3  # closed-loop simulated records per evaluation of the found events' statistics
 LOSS_TOLERANCE = 0.02  # the statistics (in ln) must match the record's this closely
-LOSS_STEPS = 4  # chord-Newton steps at most
+LOSS_STEPS = 6  # Broyden steps at most
 
 
 def simulate_loss(objective: Objective, others: Effects, base: Prediction, location: str, probability: float,
@@ -158,7 +158,7 @@ def simulate_loss(objective: Objective, others: Effects, base: Prediction, locat
     ``record + closed(others + drawn) - base``, ``base`` the closed loop with the events found in the record
     (see :class:`LossProcess`), each event priced with ``noise`` (the record's)."""
     rep, record = objective.replayer, objective.record
-    block = SignalLoss(min(probability, 0.5), rate)  # a chord-Newton trial may overshoot; the block needs < 1
+    block = SignalLoss(min(probability, 0.5), rate)  # a trial step may overshoot; the block needs < 1
     block.positions(record.dt, len(record.time) - 1, seed)
     starts, steps = (np.array(v, int) for v in zip(*block.events)) if block.events else ([], [])
     closed = rep.closed_loop(record, others + [hold_effect(location, starts, steps, record.dt)])
@@ -206,6 +206,7 @@ class LossProcess:
         self.noise = hold_noise(self.objective.record, self.objective.last_stage(self.location),
                                 self.objective.scales)
         self.runs = 0
+        self.mismatch = float("nan")  # set by run
 
     def statistics(self, log_theta: np.ndarray) -> np.ndarray:
         """ln(events found per record), ln(their mean length [steps]) over the simulated records at
@@ -222,11 +223,16 @@ class LossProcess:
         """``probability`` and ``rate`` [1/s] with 95 % intervals (``value``, ``low``, ``high``); None when
         the simulated statistics do not depend on them (a singular Jacobian).
 
-        A chord-Newton solve in ln(probability, rate), from the parameters as found, with a forward-difference
-        Jacobian J of :meth:`statistics`; at most :data:`LOSS_STEPS` steps, until the statistics match the
-        record's within :data:`LOSS_TOLERANCE`. Intervals by the delta method: the record's count Poisson
-        (var ln n = 1 / n), its mean length a sample mean (var = var(L) / (n mean(L)^2)), both inflated by
-        1 + 1 / simulations for the simulations' own error, mapped through J^-1."""
+        A Broyden solve in ln(probability, rate), from the parameters as found, with a forward-difference
+        Jacobian J of :meth:`statistics` to start; each step (at most 1 in ln) updates J with the change it
+        saw and is taken only if it brings the statistics closer to the record's. At most
+        :data:`LOSS_STEPS` steps, until they match within :data:`LOSS_TOLERANCE`; ``mismatch`` is left at
+        the largest difference in ln where it stopped. (The start's J comes from steps of 0.3 in ln that
+        add or remove a few simulated events, and on a short noisy record it was near singular: a fixed J
+        then swung between two points, and 3 of 20 100 s active-truncation records at 1 % ended 42-58 %
+        off.) Intervals by the delta method, through the last J, whose secants span the larger steps of the
+        solve: the record's count Poisson (var ln n = 1 / n), its mean length a sample mean (var = var(L) /
+        (n mean(L)^2)), both inflated by 1 + 1 / simulations for the simulations' own error."""
         n = self.fit.events
         target = np.log([n, self.lengths.mean()])
         theta = np.log(self.fit.x)
@@ -241,8 +247,15 @@ class LossProcess:
         for _ in range(LOSS_STEPS):
             if np.max(np.abs(now - target)) < LOSS_TOLERANCE:
                 break
-            theta = theta + np.clip(np.linalg.solve(jac, target - now), -1.0, 1.0)
-            now = self.statistics(theta)
+            try:
+                step = np.clip(np.linalg.solve(jac, target - now), -1.0, 1.0)
+            except np.linalg.LinAlgError:
+                break
+            new = self.statistics(theta + step)
+            jac = jac + np.outer(new - now - jac @ step, step) / (step @ step)  # Broyden: J step = the change seen
+            if np.max(np.abs(new - target)) < np.max(np.abs(now - target)):
+                theta, now = theta + step, new
+        self.mismatch = float(np.max(np.abs(now - target)))
         covariance = np.diag([1 / n, np.var(self.lengths) / (n * self.lengths.mean() ** 2)])
         inverse = np.linalg.inv(jac)
         sd = np.sqrt(np.diag(inverse @ covariance @ inverse.T) * (1 + 1 / self.simulations))
