@@ -266,6 +266,34 @@ def test_simulated_loss_records_are_searched_with_the_records_threshold(study, t
     assert np.exp(process.statistics(theta)[0]) < 0.9 * count, count
 
 
+def test_the_loss_process_solve_recovers_from_a_misleading_start(tmp_path):
+    """The suite's oscillator signal loss (0.5 % per step, rate 10 1/s) on a 60 s record at 1 % noise with
+    seed 13, as ``benchmarks/loss_process_seeds.py --noise 0.01`` makes it. The finite-difference Jacobian
+    at the parameters as found moves few simulated events and misleads: with it held fixed (a chord-Newton
+    solve, before commit 0cf637a) the estimates ended at -31 % and -36 %. The Broyden solve updates the
+    Jacobian with every step's change and takes only steps that bring the statistics closer: both within
+    15 % of the truth (measured +9 % and -6.5 %), the statistics matched, and the intervals hold the truth."""
+    import dataclasses
+
+    from fmicpem.diagnosis import synthetic
+    from fmicpem.diagnosis.loss import LOSS_TOLERANCE, LossProcess, signal_loss_fits
+    from fmicpem.diagnosis.synthetic.generator import generate_record
+
+    case = dataclasses.replace(synthetic.case("actuator_signal_loss", "oscillator"), seed=13, duration=60.0,
+                               noise=0.01)
+    study = case.load_study()
+    path = generate_record(study, case.effects, tmp_path / "r.csv", excitation=case.calibration.excitation(study),
+                           noise=0.01, seed=13, duration=60.0)
+    objective = _objective(study, path)
+    (fit,) = signal_loss_fits(objective, Effects(), ["chain:actuator"])
+    process = LossProcess(objective, Effects(), fit, seed=13)
+    estimate = process.run()
+    assert process.mismatch < LOSS_TOLERANCE
+    for name, true in (("probability", 0.005), ("rate", 10.0)):
+        value = estimate[name]
+        assert abs(value["value"] / true - 1) < 0.15 and value["low"] <= true <= value["high"], (name, value)
+
+
 def test_drift_is_estimated_and_a_clean_record_shows_none(study, tmp_path):
     """A withheld first-order Markov drift of the force sensor (rate 0.2 1/s, std 0.1 N): found on the sensor
     chain with rate and std within their intervals; on a record without it no drift is found anywhere."""
