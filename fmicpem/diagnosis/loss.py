@@ -230,9 +230,10 @@ class LossProcess:
         the largest difference in ln where it stopped. (The start's J comes from steps of 0.3 in ln that
         add or remove a few simulated events, and on a short noisy record it was near singular: a fixed J
         then swung between two points, and 3 of 20 100 s active-truncation records at 1 % ended 41-96 %
-        off in a parameter.) Intervals by the delta method, through the last J, whose secants span the larger steps of the
-        solve: the record's count Poisson (var ln n = 1 / n), its mean length a sample mean (var = var(L) /
-        (n mean(L)^2)), both inflated by 1 + 1 / simulations for the simulations' own error."""
+        off in a parameter.) Intervals by the delta method, through the last J, whose secants span the
+        larger steps of the solve: the record's count Poisson (var ln n = 1 / n), its mean length a sample
+        mean (var = var(L) / (n mean(L)^2)), both inflated by 1 + 1 / simulations for the simulations' own
+        error."""
         n = self.fit.events
         target = np.log([n, self.lengths.mean()])
         theta = np.log(self.fit.x)
