@@ -221,7 +221,7 @@ class LossProcess:
 
     def run(self) -> dict[str, dict] | None:
         """``probability`` and ``rate`` [1/s] with 95 % intervals (``value``, ``low``, ``high``); None when
-        the simulated statistics do not depend on them (a singular Jacobian).
+        the simulated statistics do not depend on them (a singular Jacobian, at the start or at the end).
 
         A Broyden solve in ln(probability, rate), from the parameters as found, with a forward-difference
         Jacobian J of :meth:`statistics` to start; each step (at most 1 in ln) updates J with the change it
@@ -245,8 +245,12 @@ class LossProcess:
             jac[:, j] = (self.statistics(step) - now) / 0.3
         if abs(np.linalg.det(jac)) < 1e-3:
             return None  # the simulated statistics do not respond to the parameters: nothing to invert
+
+        def off(statistics: np.ndarray) -> float:
+            return float(np.max(np.abs(statistics - target)))
+
         for _ in range(LOSS_STEPS):
-            if np.max(np.abs(now - target)) < LOSS_TOLERANCE:
+            if off(now) < LOSS_TOLERANCE:
                 break
             try:
                 step = np.clip(np.linalg.solve(jac, target - now), -1.0, 1.0)
@@ -254,11 +258,14 @@ class LossProcess:
                 break
             new = self.statistics(theta + step)
             jac = jac + np.outer(new - now - jac @ step, step) / (step @ step)  # Broyden: J step = the change seen
-            if np.max(np.abs(new - target)) < np.max(np.abs(now - target)):
+            if off(new) < off(now):
                 theta, now = theta + step, new
-        self.mismatch = float(np.max(np.abs(now - target)))
+        self.mismatch = off(now)
+        try:
+            inverse = np.linalg.inv(jac)
+        except np.linalg.LinAlgError:
+            return None  # the last J is singular: no interval can be had from it
         covariance = np.diag([1 / n, np.var(self.lengths) / (n * self.lengths.mean() ** 2)])
-        inverse = np.linalg.inv(jac)
         sd = np.sqrt(np.diag(inverse @ covariance @ inverse.T) * (1 + 1 / self.simulations))
         return {name: {"value": float(np.exp(t)), "low": float(np.exp(t - 1.96 * e)),
                        "high": float(np.exp(t + 1.96 * e))} for name, t, e in zip(("probability", "rate"), theta, sd)}
