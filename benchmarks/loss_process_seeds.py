@@ -51,9 +51,11 @@ def estimate(system: str, seed: int, duration: float, noise: float, folder: str)
     study = case.load_study()
     path, _ = case.record_paths(folder)
     path = path.with_name(f"{path.stem}_seed{seed}_{duration:g}s.csv")
-    if not path.exists():
-        generate_record(study, case.effects, path, excitation=case.calibration.excitation(study), noise=noise,
-                        seed=seed, duration=duration)
+    if not path.exists():  # written under another name first, so that a killed run leaves no partial record
+        part = generate_record(study, case.effects, path.with_name(f"{path.stem}_part.csv"),
+                               excitation=case.calibration.excitation(study), noise=noise, seed=seed,
+                               duration=duration)
+        part.replace(path)
     setup = read_setup(study)
     replayer = Replayer(study, setup)
     record = read_record(path, setup.channels, study.settings.dt, setup.time_column, replayer.inputs)
@@ -63,7 +65,7 @@ def estimate(system: str, seed: int, duration: float, noise: float, folder: str)
     process = LossProcess(objective, Effects(), fit, seed=seed)
     found = process.run() or {name: dict.fromkeys(("value", "low", "high"), math.nan) for name in NAMES}
     realised = next(iter(synthetic.realised_parameters(case).values()))
-    row = {"seed": seed, "found": fit.events, "simulated": process.runs}
+    row = {"seed": seed, "found": fit.events, "simulated": process.runs, "mismatch": process.mismatch}
     for name in NAMES:
         true, value = float(effect.params[name]), found[name]["value"]
         row |= {f"{name}": value, f"{name}_low": found[name]["low"], f"{name}_high": found[name]["high"],
