@@ -1,9 +1,9 @@
 """How well does the diagnosis estimate a signal-loss process? Its estimates over many realisations.
 
 Run: ``python benchmarks/loss_process_seeds.py [--system active_truncation] [--duration 400] [--seeds 10]
-[--noise 0] [--workers 2] [--keep DIR]``.
+[--first-seed 0] [--noise 0] [--workers 2] [--keep DIR]``.
 
-For each seed 0 .. ``--seeds`` - 1, the suite's ``actuator_signal_loss`` case of ``--system``
+For each of ``--seeds`` seeds from ``--first-seed`` on, the suite's ``actuator_signal_loss`` case of ``--system``
 (:func:`fmicpem.diagnosis.synthetic.case`) gets a calibration record of ``--duration`` seconds with that seed
 (its noise and its loss realisation), the hold events are searched on the actuator chain
 (:func:`~fmicpem.diagnosis.loss.signal_loss_fits`), and the loss process behind them is estimated by the
@@ -11,8 +11,10 @@ diagnosis's indirect inference (:class:`~fmicpem.diagnosis.loss.LossProcess`, it
 the record's seed, so that the records' errors are independent). The script prints per record the events
 drawn and found, the estimates with their 95 % intervals, their errors against the parameters that drew the
 realisation and against what the realisation holds (:func:`~fmicpem.diagnosis.synthetic.realised_parameters`),
-and then per parameter: the mean error, the scatter of the estimates, the scatter the intervals imply
-(half their width in ln, over 1.96), and how many intervals hold the truth.
+and then per parameter: the mean error, the mean error in ln against the truth, against the realisation and
+of the realisation itself, each with its standard error (the ln errors are free of the +sd^2 / 2 that a
+mean of ratios adds to an estimate scattered by sd), the scatter of the estimates, the scatter the intervals
+imply (half their width in ln, over 1.96), and how many intervals hold the truth.
 
 Records run on ``--workers`` processes, one per record; the numbers do not depend on the number of workers.
 With ``--keep`` the records are kept there and reused by a later run.
@@ -75,15 +77,20 @@ def estimate(system: str, seed: int, duration: float, noise: float, folder: str)
 
 
 def summary(rows: pd.DataFrame, truth: dict[str, float]) -> pd.DataFrame:
-    """Per parameter: mean error against the truth and the realisation, the estimates' scatter and the one
-    the intervals imply (both relative, in ln), and how many intervals hold the truth."""
+    """Per parameter: mean error against the truth and the realisation; mean ln errors (estimate against the
+    truth, estimate against the realisation, realisation against the truth) with their standard errors; the
+    estimates' scatter and the one the intervals imply (both relative, in ln); how many intervals hold the
+    truth."""
     out = []
     for name in NAMES:
         implied = np.log(rows[f"{name}_high"] / rows[f"{name}_low"]) / (2 * 1.96)
+        ln_error, ln_vs_realised = np.log1p(rows[f"{name}_error"]), np.log1p(rows[f"{name}_vs_realised"])
+        ln = {"ln_error": ln_error, "ln_vs_realised": ln_vs_realised, "ln_realised": ln_error - ln_vs_realised}
         out.append({"parameter": name, "true": truth[name], "mean": rows[name].mean(),
-                    "mean_error": rows[f"{name}_error"].mean(), "mean_vs_realised": rows[f"{name}_vs_realised"].mean(),
-                    "scatter": float(np.std(np.log(rows[name]), ddof=1)), "implied": float(implied.mean()),
-                    "held": f"{int(rows[f'{name}_held'].sum())}/{len(rows)}"})
+                    "mean_error": rows[f"{name}_error"].mean(), "mean_vs_realised": rows[f"{name}_vs_realised"].mean()}
+                   | {key: f"{v.mean():+.4f} ({v.std(ddof=1) / np.sqrt(len(v)):.4f})" for key, v in ln.items()}
+                   | {"scatter": float(np.std(np.log(rows[name]), ddof=1)), "implied": float(implied.mean()),
+                      "held": f"{int(rows[f'{name}_held'].sum())}/{len(rows)}"})
     return pd.DataFrame(out)
 
 
@@ -91,7 +98,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--system", default="active_truncation", choices=("oscillator", "active_truncation"))
     parser.add_argument("--duration", type=float, default=400.0, help="record length [s]")
-    parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--seeds", type=int, default=10, help="number of records (one seed each)")
+    parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--noise", type=float, default=0.0, help="fraction of each channel's RMS")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--keep", help="keep the records in this folder (and reuse them)")
@@ -102,7 +110,7 @@ def main() -> None:
         Path(folder).mkdir(parents=True, exist_ok=True)
         with ProcessPoolExecutor(args.workers) as pool:
             futures = [pool.submit(estimate, args.system, seed, args.duration, args.noise, folder)
-                       for seed in range(args.seeds)]
+                       for seed in range(args.first_seed, args.first_seed + args.seeds)]
             rows = []
             for future in futures:
                 rows.append(future.result())
