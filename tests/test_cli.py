@@ -160,7 +160,8 @@ def test_a_study_file_error_names_file_and_field_through_the_cli(tmp_path, capsy
 def test_diagnose_prints_the_verdict_each_selected_effect_and_the_reduction_intervals(monkeypatch, capsys):
     """The text output of ``fmicpem diagnose`` (the diagnosis is a stand-in summary here; the engine is tested
     in tests/test_diagnosis*.py): the verdict, each selected effect with its values, intervals and the bias
-    removed, the gap reduction's intervals in per cent, and any ambiguity."""
+    removed, the gap reduction's intervals in per cent, any ambiguity, and the notes on how the records were read
+    and the model run."""
     import fmicpem.diagnosis.engine as engine
 
     summary = {"verdict": "significant gap: delay at chain:actuator",
@@ -170,7 +171,10 @@ def test_diagnose_prints_the_verdict_each_selected_effect_and_the_reduction_inte
                "gap_reduction": {"interval": {"calibration": [0.8584, 0.8590],
                                               "validation": {"v.csv": [0.5342, 0.5347]}}},
                "ambiguous": [{"candidates": ["delay at chain:actuator", "first_order at chain:actuator"],
-                              "reason": "the excitation cannot separate them"}]}
+                              "reason": "the excitation cannot separate them"}],
+               "notes": ["run.csv: columns not mapped, ignored: spare",
+                         "model: Sigma2 cannot interpolate inputs: they are held at their latest value over each step "
+                         "instead of ramped"]}
     monkeypatch.setattr(engine, "diagnose", lambda *args, **kwargs: summary)
     assert main(["diagnose", str(STUDY), "--measured", "run.csv", "--quiet"]) == 0
     lines = capsys.readouterr().out.splitlines()
@@ -179,4 +183,7 @@ def test_diagnose_prints_the_verdict_each_selected_effect_and_the_reduction_inte
         "  delay at chain:actuator: duration = 0.02499 [0.02482, 0.02516] (bias 0.000197 removed) "
         "(delta BIC -70022.8)",
         "  gap reduction, 95 % interval: calibration [85.8 %, 85.9 %]; validation v.csv [53.4 %, 53.5 %]",
-        "  ambiguous: delay at chain:actuator / first_order at chain:actuator: the excitation cannot separate them"]
+        "  ambiguous: delay at chain:actuator / first_order at chain:actuator: the excitation cannot separate them",
+        "  note: run.csv: columns not mapped, ignored: spare",
+        "  note: model: Sigma2 cannot interpolate inputs: they are held at their latest value over each step instead "
+        "of ramped"]

@@ -223,6 +223,7 @@ def diagnosis_dict(t: np.ndarray, measured: dict, simulated: dict) -> dict:
     gaps = localise.channel_gaps(t, measured, simulated)
     return {
         "study": "models/oscillator/study.toml", "measured": "run.csv", "validate": ["run2.csv"],
+        "notes": ["run.csv: columns not mapped, ignored: <spare>", "model: Sigma2 cannot interpolate inputs"],
         "verdict": "an actuator delay of 12 ms on chain actuator explains 93 % of the gap", "significant": True,
         "gap_before": gaps,
         "localisation": {"channels": gaps, "windows": localise.window_gaps(t, measured, simulated, 1.0),
@@ -273,10 +274,13 @@ def test_figures_and_report_are_written(tmp_path):
     assert "93.0 %" in page and "[88.0 %, 95.0 %]" in page and "run2.csv" in page and "Sigma1.F" in page
     assert "[85.0 %, 92.0 %]" in page  # the validation record's gap-reduction interval
     assert "Intervals are 95 %" in page  # the intervals' caveat, under the selected effects
+    assert "<li>run.csv: columns not mapped, ignored: &lt;spare&gt;</li>" in page  # the notes, escaped
+    assert "<li>model: Sigma2 cannot interpolate inputs</li>" in page
 
 
 def test_report_tolerates_a_minimal_diagnosis(tmp_path):
     page = write_report({"verdict": "no significant gap", "significant": False}, {}, tmp_path / "r.html").read_text()
     assert "no significant gap" in page and "Candidates" not in page and "Intervals are 95 %" not in page
+    assert "Notes:" not in page
     missing = write_report({"verdict": "v"}, {"gone": tmp_path / "gone.png"}, tmp_path / "m.html").read_text()
     assert "figure gone missing" in missing

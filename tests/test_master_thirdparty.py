@@ -1,4 +1,5 @@
-"""The master on FMUs it did not build: a pythonfmu FMI 2.0 oscillator and an FMI 3.0 FMU from fmpy's template.
+"""The master, and the diagnosis, on FMUs the project did not build: a pythonfmu FMI 2.0 oscillator and an FMI 3.0
+FMU from fmpy's template.
 
 Both FMUs are generated and built here, by the tools themselves (pythonfmu's builder; fmpy.template plus the C
 compiler), so the tests need pythonfmu and cc and skip without them.
@@ -15,10 +16,14 @@ import fmpy
 import numpy as np
 import pytest
 
+from fmicpem.diagnosis.effects import Effect, Effects
+from fmicpem.diagnosis.engine import Diagnosis
 from fmicpem.fmu import fmu_path
 from fmicpem.fmu.instance import FMUInstance
 from fmicpem.master import CoSimulation, MasterSettings
+from fmicpem.study import load_study
 from fmicpem.system.model import Component, System
+from test_diagnosis import STUDY as DIAGNOSE_STUDY, channel_file, make_record
 
 # The project's Oscillator (fmus/oscillator) in Python, with the same arithmetic so that, inputs held, the two
 # agree to round-off. Outputs are computed when read, like the C FMU. nan_after / error_after inject failures.
@@ -307,3 +312,31 @@ def test_python_fmu_returning_nan_ends_the_run_as_failed(py_oscillator, side):
     assert result.status == "failed"
     assert f"component {side}: output 'v' is nan at t = 0.301 s" in result.message
     assert len(result.data) == 301
+
+
+def test_the_diagnosis_of_a_study_with_a_python_fmu_finds_the_withheld_gain_and_says_how_it_ran(py_oscillator,
+                                                                                               tmp_path):
+    """The oscillators' diagnosis study with its physical substructure Sigma2 the pythonfmu oscillator. The
+    records (6 s, 1 % noise; calibration and a validation at 1.5 x the load) are made by the master on that same
+    system with a +5 % force-sensor gain withheld, so the model is exact but for the gain: the gain is found on
+    the sensor chain, its 95 % interval holds 1.05 and the validation gap falls by more than 80 %. Sigma2 cannot
+    interpolate its inputs, which changes what the model predicts (by the hold error, see above), so the
+    summary must say so, as the master notes."""
+    c_fmu = str(fmu_path("Oscillator").resolve())
+    ssd = (DIAGNOSE_STUDY.parent / "system.ssd").read_text().replace("../../fmus/build/Oscillator.fmu", c_fmu)
+    sigma2 = ssd.index('name="Sigma2" source="')
+    (tmp_path / "system.ssd").write_text(ssd[:sigma2] + ssd[sigma2:].replace(c_fmu, py_oscillator, 1))
+    (tmp_path / "diagnose.toml").write_text(DIAGNOSE_STUDY.read_text())
+    study = load_study(tmp_path / "diagnose.toml")
+    assert Path(study.artefact_system(study.nominal).fmu_path("Sigma2")).resolve() == Path(py_oscillator).resolve()
+    gain = Effects([Effect("gain", "chain:sensor", {"factor": 1.05})])
+    with pytest.warns(UserWarning, match="Sigma2 cannot interpolate inputs"):
+        cal = make_record(study, gain, tmp_path / "cal.csv", seed=1, duration=6.0, noise=0.01)
+        val = make_record(study, gain, tmp_path / "val.csv", seed=2, duration=6.0, rms=1.5, noise=0.01)
+    s = Diagnosis(study, cal, [val], channels=channel_file(tmp_path, ["gain", "delay"])).run().summary
+    assert [(x["effect"], x["location"]) for x in s["selected"]] == [("gain", "chain:sensor")]
+    factor = s["selected"][0]["parameters"]["factor"]
+    assert factor["low"] < 1.05 < factor["high"] and factor["high"] - factor["low"] < 0.02
+    assert s["gap_reduction"]["validation"][str(val)] > 0.8
+    assert "model: Sigma2 cannot interpolate inputs: they are held at their latest value over each step instead " \
+           "of ramped" in s["notes"]

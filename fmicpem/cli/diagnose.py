@@ -65,6 +65,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"  refused: {r['label']}: {r['reason']}")
     for a in summary["ambiguous"]:
         print(f"  ambiguous: {' / '.join(a['candidates'])}: {a['reason']}")
+    for note in summary["notes"]:
+        print(f"  note: {note}")
     if args.out is not None:
         print(f"report: {args.out / 'report.html'}")
     return 0

@@ -162,7 +162,7 @@ class Diagnosis:
             self.progress("carrying the parameters' spread to the gap reductions")
             started_reduction = time.perf_counter()
             summary["gap_reduction"]["interval"] = self._reduction_intervals(noise, realised, predictions, held_mask)
-            summary["notes"] = [n for r in [record, *self.validation] for n in r.notes]  # with any it added
+            summary["notes"] = self._notes()  # with any it added
             bootstrap_s += time.perf_counter() - started_reduction
         summary["bootstrap"] = None if noise is None else {"draws": noise.draws, "used": noise.used,
                                                            "seed": noise.seed, "stream": STREAM}
@@ -171,6 +171,12 @@ class Diagnosis:
                               "bootstrap_s": bootstrap_s}
         return DiagnosisResult(summary, selected, search.first_fits, predictions, [record, *self.validation],
                                self.setup, rep, held_mask)
+
+    def _notes(self) -> list[str]:
+        """How the records were read and handled (each note after its record's name), then how the master ran
+        the model's FMUs (after "model")."""
+        records = [self.record, *self.validation]
+        return [f"{r.name}: {n}" for r in records for n in r.notes] + [f"model: {n}" for n in self.replayer.notes]
 
     def _backward(self, search: ForwardSearch, gap_nominal: float) -> tuple[list[Fit], Effects, list[dict], list[dict]]:
         """Backward elimination of the forward selection (:class:`~.stepwise.Backward`): the effects kept,
@@ -253,8 +259,8 @@ class Diagnosis:
                         values[k].append(1 - mean_gap(closed_loop_gaps(r, p, rep.compared, m)) / before[k])
             except ValueError as error:  # the reduction itself stands; only its interval is missing
                 values = {k: [] for k in masks}
-                r.notes.append(f"no interval on the gap reduction of {r.name}: {error}")
-                self.progress(r.notes[-1])
+                r.notes.append(f"no interval on the gap reduction: {error}")
+                self.progress(f"{r.name}: {r.notes[-1]}")
             for k, v in values.items():
                 bounds = [float(np.percentile(v, 2.5)), float(np.percentile(v, 97.5))] if v else None
                 (out if r is self.record else out["validation"])[k] = bounds
@@ -266,7 +272,6 @@ class Diagnosis:
         """The JSON-able summary; ``chosen_rows``: the selected effects' contribution rows, best first;
         ``refused``: the candidates the closed-loop check refused (:meth:`ClosedLoopGap.confirm`)."""
         rep, record = self.replayer, self.record
-        records = [record, *self.validation]
 
         def gaps(r: Record, which: str, mask: np.ndarray | None = None) -> dict:
             return closed_loop_gaps(r, predictions[(r.key, which)], rep.compared, mask)
@@ -278,7 +283,7 @@ class Diagnosis:
         out = {
             "study": str(self.study.path), "measured": str(record.path),
             "validate": [v.key for v in self.validation],
-            "inputs": rep.inputs, "compared": rep.compared, "notes": [n for r in records for n in r.notes],
+            "inputs": rep.inputs, "compared": rep.compared, "notes": self._notes(),
             "gap_before": gap_before, "gap_before_total": mean_gap(gap_before),
             "gap_before_validation": {v.key: gaps(v, "before") for v in self.validation},
             "localisation": localisation(rep, record, predictions[(record.key, "before")], self._cut_base),

@@ -54,7 +54,9 @@ class CutChain:
 
 
 class Replayer:
-    """Replays of ``study``'s nominal system (theta at nominal) against records mapped by ``setup``."""
+    """Replays of ``study``'s nominal system (theta at nominal) against records mapped by ``setup``.
+    :attr:`notes`: how the master adapted to the FMUs in the replays run here (held inputs, non-iterative
+    coupling: :attr:`~fmicpem.master.CoSimulationResult.notes`), each once."""
 
     def __init__(self, study: Study, setup: DiagnosisSetup):
         self.study, self.setup = study, setup
@@ -68,6 +70,7 @@ class Replayer:
         self.cut_connections = cut
         self.groups = self._groups(cut)
         self._drivers: dict[tuple, np.ndarray | bool] = {}  # denoised drivers and chain-input choices, per record
+        self.notes: list[str] = []
 
     # ----- structure -----
     def _is_input(self, signal: str) -> bool:
@@ -155,6 +158,7 @@ class Replayer:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             result = CoSimulation(system, settings, excitation).run()
+        self.notes += [note for note in result.notes if note not in self.notes]
         n = len(record.time)
         out = {}
         for s in signals:

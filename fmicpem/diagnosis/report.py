@@ -83,7 +83,9 @@ def _header(d: Mapping) -> str:
     verdict = html.escape(str(d.get("verdict", "no verdict")))
     significant = d.get("significant")
     flag = "" if significant is None else f" <i>(significant gap: {'yes' if significant else 'no'})</i>"
-    return f"<ul>{facts}</ul><p style='font-size:1.2em'><b>Verdict:</b> {verdict}{flag}</p>"
+    notes = "".join(f"<li>{html.escape(n)}</li>" for n in d.get("notes") or [])
+    notes = f"<p>Notes:</p><ul>{notes}</ul>" if notes else ""
+    return f"<ul>{facts}</ul><p style='font-size:1.2em'><b>Verdict:</b> {verdict}{flag}</p>{notes}"
 
 
 def _gap_rows(before: Mapping, after: Mapping) -> list[list[str]]:
