@@ -3,8 +3,10 @@ iteration caps, instability, what is recorded, and bitwise regression against th
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import importlib.util
+import warnings
 
 import numpy as np
 import pandas as pd
@@ -165,6 +167,31 @@ def test_linear_input_ramps_are_more_accurate_than_held_inputs():
         held = CoSimulation(oscillators(), settings(t_end=1.0, hold_inputs=True), STEP).run()
     assert held.notes == ["inputs are held at their latest value over each step (settings.hold_inputs)"]
     assert np.max(np.abs(held["Sigma2.v"] - fine)) > 100 * np.max(np.abs(ramped - fine))
+
+
+@pytest.mark.parametrize("method, extrapolate, hold", [("gauss-seidel", 0, False), ("gauss-seidel", 2, False),
+                                                       ("jacobi", 1, False), ("gauss-seidel", 1, True)])
+def test_late_inputs_replay_what_a_non_iterative_pass_fed(method, extrapolate, hold):
+    """One pass per step (max_iterations = 1) feeds Sigma2, stepped first (for Jacobi, every FMU), its coupled
+    input v_left at its value at the step's start, or extrapolated from there (extrapolate = p): held by an FMU
+    that cannot interpolate (hold_inputs here), ramped to by one that can. Sigma2 alone, driven by the coupled
+    run's recorded v_left as a ``late`` excitation, must give that run's Sigma2 outputs bitwise. As a plain
+    excitation (ramped to, or held at, u(t_n+1)) it differs by the coupling's lag of one step."""
+    s = settings(dt=1e-2, max_iterations=1, method=method, extrapolate=extrapolate, hold_inputs=hold)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the held inputs' note
+        coupled = CoSimulation(oscillators(), s, STEP).run()
+        alone = System("Sigma2 alone", [Component("Sigma2", str(fmu_path("Oscillator")), {"c": 0.02})])
+        v_left = coupled["Sigma2.v_left"]
+        drive = {"Sigma2.F": np.ones_like, "Sigma2.v_left": lambda t: v_left}
+        own = dataclasses.replace(s, order=["Sigma2"], record=["Sigma2.v", "Sigma2.f_left"])
+        late = CoSimulation(alone, own, drive, late=["Sigma2.v_left"]).run()
+        plain = CoSimulation(alone, own, drive).run()
+    for signal in ("Sigma2.v", "Sigma2.f_left"):
+        assert np.array_equal(late[signal], coupled[signal]), signal
+        assert np.max(np.abs(plain[signal] - coupled[signal])) > 1e-8, signal  # round-off: 1e-16
+    with pytest.raises(ValueError, match="late input Sigma2.x: not an excited input"):
+        CoSimulation(alone, own, drive, late=["Sigma2.x"])
 
 
 def test_initial_algebraic_loop_at_t0():

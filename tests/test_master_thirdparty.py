@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import shutil
 import subprocess
+import warnings
 import zipfile
 from pathlib import Path
 
@@ -21,6 +22,9 @@ from fmicpem.diagnosis.engine import Diagnosis
 from fmicpem.fmu import fmu_path
 from fmicpem.fmu.instance import FMUInstance
 from fmicpem.master import CoSimulation, MasterSettings
+from fmicpem.diagnosis.records import read_record
+from fmicpem.diagnosis.replay import Replayer
+from fmicpem.diagnosis.setup import read_setup
 from fmicpem.study import load_study
 from fmicpem.system.model import Component, System
 from test_diagnosis import STUDY as DIAGNOSE_STUDY, channel_file, make_record
@@ -90,14 +94,18 @@ INTEGRATOR_STEP = """    Model* model = (Model*)instance;
 """
 
 
-@pytest.fixture(scope="module")
-def py_oscillator(tmp_path_factory) -> str:
-    """PyOscillator.fmu built by pythonfmu with get/set FMU state (--handle-state)."""
+def build_py_oscillator(folder: Path, state: bool) -> str:
+    """PyOscillator.fmu built by pythonfmu, with get/set FMU state (--handle-state) or without."""
     pythonfmu = pytest.importorskip("pythonfmu")
-    folder = tmp_path_factory.mktemp("pythonfmu")
     script = folder / "PyOscillator.py"
     script.write_text(PY_OSCILLATOR)
-    return str(pythonfmu.FmuBuilder.build_FMU(script, dest=folder, canGetAndSetFMUstate=True))
+    return str(pythonfmu.FmuBuilder.build_FMU(script, dest=folder, canGetAndSetFMUstate=state))
+
+
+@pytest.fixture(scope="module")
+def py_oscillator(tmp_path_factory) -> str:
+    """PyOscillator.fmu with get/set FMU state."""
+    return build_py_oscillator(tmp_path_factory.mktemp("pythonfmu"), state=True)
 
 
 # ... and, for the rollback variant, its get/set/free FMU state (a copy of the instance's struct).
@@ -314,29 +322,47 @@ def test_python_fmu_returning_nan_ends_the_run_as_failed(py_oscillator, side):
     assert len(result.data) == 301
 
 
-def test_the_diagnosis_of_a_study_with_a_python_fmu_finds_the_withheld_gain_and_says_how_it_ran(py_oscillator,
-                                                                                               tmp_path):
-    """The oscillators' diagnosis study with its physical substructure Sigma2 the pythonfmu oscillator. The
-    records (6 s, 1 % noise; calibration and a validation at 1.5 x the load) are made by the master on that same
-    system with a +5 % force-sensor gain withheld, so the model is exact but for the gain: the gain is found on
-    the sensor chain, its 95 % interval holds 1.05 and the validation gap falls by more than 80 %. Sigma2 cannot
-    interpolate its inputs, which changes what the model predicts (by the hold error, see above), so the
-    summary must say so, as the master notes."""
+def test_a_study_with_a_python_fmu_that_cannot_roll_back_is_replayed_as_its_loop_ran_and_diagnosed(tmp_path):
+    """The oscillators' diagnosis study with its physical substructure Sigma2 the pythonfmu oscillator built
+    without FMU state: the master couples it without iterating, and Sigma2, stepped first, holds the actuator's
+    velocity of the step's start (it cannot interpolate either).
+
+    - The cut replays feed Sigma2 its logged velocity as that loop did, so the model replays its own
+      noise-free record (made by the master) to round-off, cut as closed. Fed the velocity at the step's end,
+      as an iterated loop would be, the cut replay was 0.8 % of the RMS off on the force reading and biased a
+      5 % gain's fit by 0.8 %.
+    - Records with a +5 % force-sensor gain withheld (6 s, 1 % noise; a validation at 1.5 x the load): the
+      gain is found on the sensor chain, its 95 % interval holds 1.05, the validation gap falls by more than
+      80 %, and the notes say how the master ran Sigma2."""
     c_fmu = str(fmu_path("Oscillator").resolve())
+    py_fmu = build_py_oscillator(tmp_path, state=False)
     ssd = (DIAGNOSE_STUDY.parent / "system.ssd").read_text().replace("../../fmus/build/Oscillator.fmu", c_fmu)
     sigma2 = ssd.index('name="Sigma2" source="')
-    (tmp_path / "system.ssd").write_text(ssd[:sigma2] + ssd[sigma2:].replace(c_fmu, py_oscillator, 1))
+    (tmp_path / "system.ssd").write_text(ssd[:sigma2] + ssd[sigma2:].replace(c_fmu, py_fmu, 1))
     (tmp_path / "diagnose.toml").write_text(DIAGNOSE_STUDY.read_text())
     study = load_study(tmp_path / "diagnose.toml")
-    assert Path(study.artefact_system(study.nominal).fmu_path("Sigma2")).resolve() == Path(py_oscillator).resolve()
-    gain = Effects([Effect("gain", "chain:sensor", {"factor": 1.05})])
-    with pytest.warns(UserWarning, match="Sigma2 cannot interpolate inputs"):
+    assert Path(study.artefact_system(study.nominal).fmu_path("Sigma2")).resolve() == Path(py_fmu).resolve()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the master's notes, checked below
+        clean = make_record(study, Effects(), tmp_path / "clean.csv", seed=3, duration=6.0)
+        gain = Effects([Effect("gain", "chain:sensor", {"factor": 1.05})])
         cal = make_record(study, gain, tmp_path / "cal.csv", seed=1, duration=6.0, noise=0.01)
         val = make_record(study, gain, tmp_path / "val.csv", seed=2, duration=6.0, rms=1.5, noise=0.01)
+
+    setup = read_setup(study)
+    replayer = Replayer(study, setup)
+    assert replayer.late == {"Sigma2.v_left"}  # read before Sigma1 produces it; Sigma1.F comes from Sigma2
+    record = read_record(clean, setup.channels, study.settings.dt, inputs=replayer.inputs)
+    for prediction in (replayer.cut(record), replayer.closed_loop(record)):
+        for signal in replayer.compared:
+            measured = record.signals[signal]
+            assert np.max(np.abs(prediction[signal] - measured)) <= 1e-12 * np.std(measured), signal
+
     s = Diagnosis(study, cal, [val], channels=channel_file(tmp_path, ["gain", "delay"])).run().summary
     assert [(x["effect"], x["location"]) for x in s["selected"]] == [("gain", "chain:sensor")]
     factor = s["selected"][0]["parameters"]["factor"]
     assert factor["low"] < 1.05 < factor["high"] and factor["high"] - factor["low"] < 0.02
     assert s["gap_reduction"]["validation"][str(val)] > 0.8
-    assert "model: Sigma2 cannot interpolate inputs: they are held at their latest value over each step instead " \
-           "of ramped" in s["notes"]
+    for note in ("non-iterative coupling: Sigma2 cannot get/set its FMU state",
+                 "Sigma2 cannot interpolate inputs: they are held at their latest value over each step"):
+        assert any(n.startswith(f"model: {note}") for n in s["notes"]), note

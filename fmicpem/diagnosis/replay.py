@@ -12,7 +12,10 @@ Two ways to replay (``Replayer``):
   than the true one.) Each FMU and each chain is
   then compared with measurements at its own ports, so a mismatch is localised to a block; a candidate effect
   only needs the blocks it touches re-run. Components still coupled through connections whose received value
-  is not logged are replayed together (a "group").
+  is not logged are replayed together (a "group"). Where the model's closed loop is not iterated (one of
+  its FMUs cannot roll back), an input that a step's single pass reads before it is produced gets its value
+  at the step's start; a cut replay feeds it its log the same way (:attr:`Replayer.late`), so that the
+  model as given replays its own record exactly either way.
 
 Predictions are dicts ``signal -> values`` on the record's grid; a replay that fails or goes unstable gives
 NaN from the point it stopped, and :func:`residuals` turns those into a large penalty.
@@ -31,7 +34,7 @@ import numpy as np
 from fmicpem.diagnosis.effects import Effects, apply_chain
 from fmicpem.diagnosis.records import Record, denoise
 from fmicpem.diagnosis.setup import DiagnosisSetup
-from fmicpem.fmu.instance import read_description
+from fmicpem.fmu.instance import capabilities, read_description
 from fmicpem.master import CoSimulation, MasterSettings
 from fmicpem.study import Study
 from fmicpem.system.model import System
@@ -56,7 +59,8 @@ class CutChain:
 class Replayer:
     """Replays of ``study``'s nominal system (theta at nominal) against records mapped by ``setup``.
     :attr:`notes`: how the master adapted to the FMUs in the replays run here (held inputs, non-iterative
-    coupling: :attr:`~fmicpem.master.CoSimulationResult.notes`), each once."""
+    coupling: :attr:`~fmicpem.master.CoSimulationResult.notes`), each once; :attr:`late`: the logged
+    connection ends that the closed loop feeds a step late (:meth:`_late_ends`)."""
 
     def __init__(self, study: Study, setup: DiagnosisSetup):
         self.study, self.setup = study, setup
@@ -69,6 +73,7 @@ class Replayer:
         cut = {name for ch in self.cut_chains for name in self._connections_of(ch)}
         self.cut_connections = cut
         self.groups = self._groups(cut)
+        self.late = self._late_ends()
         self._drivers: dict[tuple, np.ndarray | bool] = {}  # denoised drivers and chain-input choices, per record
         self.notes: list[str] = []
 
@@ -120,6 +125,18 @@ class Replayer:
             groups.setdefault(root(c.name), []).append(c.name)
         return list(groups.values())
 
+    def _late_ends(self) -> set[str]:
+        """The received ends of the cut chains that the closed loop feeds a step late. Where an FMU cannot roll
+        back (or ``max_iterations`` is 1) the master does not iterate: each step is one pass, and an input
+        produced later in that pass (any input, for Jacobi) is read at its value at the step's start, or its
+        extrapolation; its cut replays feed it its log so (``late`` of :class:`~fmicpem.master.CoSimulation`)."""
+        s, names = self.study.settings, [c.name for c in self.nominal.components]
+        if s.max_iterations > 1 and all(capabilities(read_description(self.nominal.fmu_path(n)))[0] for n in names):
+            return set()
+        position = {n: i for i, n in enumerate(s.order or names)}
+        return {r for ch in self.cut_chains for sent, r in zip(ch.sent, ch.received)
+                if s.method == "jacobi" or position[r.split(".")[0]] <= position[sent.split(".")[0]]}
+
     def chain_of(self, name: str) -> CutChain | None:
         """The cut chain called ``name`` (None if that chain is not cut)."""
         return next((ch for ch in self.cut_chains if ch.name == name), None)
@@ -150,14 +167,15 @@ class Replayer:
                                                               record.dt, self.study.settings.seed))
         return excitation
 
-    def _run(self, system: System, record: Record, excitation: dict, signals: list[str]) -> Prediction:
+    def _run(self, system: System, record: Record, excitation: dict, signals: list[str],
+             late: Iterable[str] = ()) -> Prediction:
         names = [c.name for c in system.components]
         order = [n for n in (self.study.settings.order or names) if n in names]
         ports = {f"{p[0]}.{p[1]}" for c in system.connections for p in (c.start, c.end)} | set(excitation)
         settings = self._settings(record, order, [s for s in signals if s not in ports])
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            result = CoSimulation(system, settings, excitation).run()
+            result = CoSimulation(system, settings, excitation, late=late).run()
         self.notes += [note for note in result.notes if note not in self.notes]
         n = len(record.time)
         out = {}
@@ -265,7 +283,7 @@ class Replayer:
             for r in chain.received:
                 if r.split(".")[0] in members:
                     excitation[r] = _Samples(self.driver(record, r))
-        return self._run(sub, record, excitation, self._group_signals(group))
+        return self._run(sub, record, excitation, self._group_signals(group), self.late & set(excitation))
 
     def chain_input(self, record: Record, signal: str, prediction: Prediction) -> np.ndarray:
         """What a replayed chain is fed for its sent ``signal``: the replayed sending FMU's output, unless that

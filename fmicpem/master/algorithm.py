@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
 from operator import mul
 
@@ -115,15 +115,23 @@ class MasterSettings:
 class CoSimulation:
     """Co-simulation of ``system`` with ``settings``; ``excitation`` maps "component.input" to f(t) (vectorised,
     t in s, one value per grid instant). ``parameters`` overrides component parameters: {component: {variable:
-    value}}. Everything that can be checked without running (system, FMU archives, ports, types, start values,
-    excitation values) is checked here: SystemDescriptionError, FMUError or ValueError with a one-line message.
+    value}}. ``late``: excitation keys fed as a non-iterative step feeds a coupled input that its single pass
+    reads before it is produced: over step t_n -> t_n+1 an FMU that cannot interpolate holds u(t_n) (or, with
+    ``settings.extrapolate``, its extrapolation to t_n+1) instead of u(t_n+1), and one that can ramps from
+    u(t_n) to that value (to replay such an input from its samples as the run fed it). Everything that can be
+    checked without running (system, FMU archives, ports, types, start values, excitation values) is checked
+    here: SystemDescriptionError, FMUError or ValueError with a one-line message.
     """
 
     def __init__(self, system: System, settings: MasterSettings, excitation: dict[str, Excitation] | None = None,
-                 parameters: dict[str, dict] | None = None):
+                 parameters: dict[str, dict] | None = None, late: Collection[str] = ()):
         self.system, self.settings = system, settings
         self.excitation = dict(excitation or {})
         self.parameters = parameters or {}
+        unknown = sorted(set(late) - set(self.excitation))
+        if unknown:
+            raise ValueError(f"late input {unknown[0]}: not an excited input")
+        self.late = set(late)
         self.n_steps = settings.n_steps()
         self.wiring: Wiring = wire(system, settings.order, list(self.excitation), settings.record, self.parameters)
         t = np.arange(self.n_steps + 1) * settings.dt
@@ -185,16 +193,23 @@ class _Stop(Exception):
 class _Node:
     """One slave and where its inputs come from and its outputs go (indices into the connection lists)."""
 
-    __slots__ = ("slave", "inputs", "direct", "groups", "n_coupled", "exc", "exc_slopes", "ramped", "has_inputs")
+    __slots__ = ("slave", "inputs", "direct", "groups", "n_coupled", "exc", "exc_start", "exc_slopes", "ramped",
+                 "has_inputs")
 
     def __init__(self, slave: Slave, inputs: list[tuple[int, int]], direct: list[tuple[int, int]],
                  groups: list[tuple[ArtefactChain, list[int], list[int]]], exc: np.ndarray | None,
-                 dt: float):
+                 dt: float, late: np.ndarray | None = None, extrapolate: int = 0):
         self.slave, self.inputs, self.direct, self.groups = slave, inputs, direct, groups
         self.n_coupled, self.has_inputs, self.ramped = len(inputs), bool(slave.input_names), False
-        # excited inputs: values on the grid and slopes over each step [unit/s], as Python lists per step
-        self.exc = None if exc is None else exc.tolist()
-        self.exc_slopes = None if exc is None else (np.diff(exc, axis=0) / dt).tolist()
+        # excited inputs, as Python lists per step: the values held over step n (row n + 1; row 0 at t = 0), and
+        # where a ramp over step n starts (u(t_n)) with its slope [unit/s]; ``late`` columns as CoSimulation says
+        self.exc = self.exc_start = self.exc_slopes = None
+        if exc is not None:
+            fed = exc.copy()
+            if late is not None and late.any():
+                fed[:, late] = _non_iterative_feed(exc[:, late], extrapolate)
+            self.exc, self.exc_start = fed.tolist(), exc[:-1].tolist()
+            self.exc_slopes = ((fed[1:] - exc[:-1]) / dt).tolist()
 
 
 class _Loop:
@@ -229,7 +244,8 @@ class _Loop:
             direct = [(pos, i) for i, (comp, pos) in enumerate(w.sources) if comp == name and i not in chained]
             exc = (np.column_stack([cosim.excitation_values[k] for k in w.excited[name]])
                    if w.excited[name] else None)
-            self.nodes.append(_Node(sl, inputs, direct, groups.get(name, []), exc, self.dt))
+            late = np.array([k in cosim.late for k in w.excited[name]], dtype=bool)
+            self.nodes.append(_Node(sl, inputs, direct, groups.get(name, []), exc, self.dt, late, int(s.extrapolate)))
         tolerances = [system.tolerances(c.name) for c in system.connections]
         self.abs_tol, self.rel_tol = [a for a, _ in tolerances], [r for _, r in tolerances]
         # the iteration variables: connections read before they are produced in a pass (all for Jacobi)
@@ -302,7 +318,7 @@ class _Loop:
                 for j in range(len(slopes)):
                     slopes[j] = 0.0
             if node.exc is not None:
-                row = node.exc[n] if ramped or not stepping else node.exc[n + 1]
+                row = node.exc[n] if not stepping else node.exc_start[n] if ramped else node.exc[n + 1]
                 for j, v in enumerate(row, m):
                     values[j] = v
                 if ramped:
@@ -422,6 +438,21 @@ class _Loop:
 
 _EXTRAPOLATION_WEIGHTS = {p: [(-1) ** j * math.comb(p + 1, j + 1) for j in range(p + 1)] for p in range(4)}
 """Per order p (0-3, the range ``settings.extrapolate`` accepts): the weights of :func:`_extrapolate`."""
+
+
+def _non_iterative_feed(values: np.ndarray, extrapolate: int) -> np.ndarray:
+    """What a non-iterative step feeds an input that its single pass reads before it is produced, given the
+    input's values u on the grid (along axis 0): entry n + 1 (the value at the end of step n) is u(t_n), or with
+    ``extrapolate`` = p the extrapolation of u(t_n), ..., u(t_n-p) to t_n+1 (:func:`_extrapolate`, with the
+    points there are in the first steps, as in :meth:`_Loop._iterate`); entry 0 is u(t_0), the initial loop
+    being iterated."""
+    u, p = np.asarray(values, dtype=float), int(extrapolate)
+    out = u.copy()
+    for n in range(min(p, len(u) - 1)):
+        out[n + 1] = sum(w * u[n - j] for j, w in enumerate(_EXTRAPOLATION_WEIGHTS[n]))
+    if len(u) > p + 1:
+        out[p + 1:] = sum(w * u[p - j:len(u) - 1 - j] for j, w in enumerate(_EXTRAPOLATION_WEIGHTS[p]))
+    return out
 
 
 def _extrapolate(values: list[list[float]]) -> list[float]:
