@@ -194,6 +194,22 @@ def test_late_inputs_replay_what_a_non_iterative_pass_fed(method, extrapolate, h
         CoSimulation(alone, own, drive, late=["Sigma2.x"])
 
 
+def test_iterate_false_computes_each_step_in_one_pass_after_an_iterated_initial_loop():
+    """settings.iterate = False: one pass per step although both FMUs can roll back (as when one cannot), the
+    initial loop at t = 0 still iterated (as many passes as the iterated run's), and the notes say so; the
+    result is the one-pass coupling's, not the iterated one's."""
+    system = oscillators()
+    system.components[0].parameters["v0"] = 1.0  # Sigma1 moves at t = 0: the initial loop needs passes
+    with pytest.warns(UserWarning, match="settings.iterate = false"):
+        one_pass = CoSimulation(system, settings(dt=1e-2, iterate=False), STEP).run()
+    iterated = CoSimulation(system, settings(dt=1e-2), STEP).run()
+    passes = one_pass.data["iterations"].to_numpy()
+    assert passes[0] == iterated.data["iterations"].iloc[0] > 1 and np.all(passes[1:] == 1)
+    assert one_pass.notes == ["non-iterative coupling: each step is computed in one pass (settings.iterate = "
+                              "false; max_iterations applies only to the initial loop at t = 0)"]
+    assert np.max(np.abs(one_pass["Sigma2.v"] - iterated["Sigma2.v"])) > 1e-6
+
+
 def test_initial_algebraic_loop_at_t0():
     """Lines 1-3: with the spring of Sigma2 stretched at t = 0 (x0 = 0.3), Sigma1 receives f_left(0) = k x0 at
     t = 0 already, and the received value equals the sent one (no artefact)."""

@@ -7,6 +7,7 @@ compiler), so the tests need pythonfmu and cc and skip without them.
 
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 import warnings
@@ -25,7 +26,9 @@ from fmicpem.master import CoSimulation, MasterSettings
 from fmicpem.diagnosis.records import read_record
 from fmicpem.diagnosis.replay import Replayer
 from fmicpem.diagnosis.setup import read_setup
-from fmicpem.study import load_study
+from fmicpem.artefacts import ArtefactSpec
+from fmicpem.study import Study, load_study
+from fmicpem.system import write_ssd
 from fmicpem.system.model import Component, System
 from test_diagnosis import STUDY as DIAGNOSE_STUDY, channel_file, make_record
 
@@ -322,35 +325,47 @@ def test_python_fmu_returning_nan_ends_the_run_as_failed(py_oscillator, side):
     assert len(result.data) == 301
 
 
-def test_a_study_with_a_python_fmu_that_cannot_roll_back_is_replayed_as_its_loop_ran_and_diagnosed(tmp_path):
-    """The oscillators' diagnosis study with its physical substructure Sigma2 the pythonfmu oscillator built
-    without FMU state: the master couples it without iterating, and Sigma2, stepped first, holds the actuator's
-    velocity of the step's start (it cannot interpolate either).
+def python_substructure_study(folder: Path, system: System, order: list[str]) -> Study:
+    """The oscillators' diagnosis study (models/oscillator/diagnose.toml) on ``system``, written to ``folder``."""
+    write_ssd(system, folder / "system.ssd")
+    text = DIAGNOSE_STUDY.read_text().replace('order = ["Sigma2", "Sigma1"]', f"order = {json.dumps(order)}")
+    (folder / "diagnose.toml").write_text(text)
+    return load_study(folder / "diagnose.toml")
 
-    - The cut replays feed Sigma2 its logged velocity as that loop did, so the model replays its own
-      noise-free record (made by the master) to round-off, cut as closed. Fed the velocity at the step's end,
-      as an iterated loop would be, the cut replay was 0.8 % of the RMS off on the force reading and biased a
-      5 % gain's fit by 0.8 %.
-    - Records with a +5 % force-sensor gain withheld (6 s, 1 % noise; a validation at 1.5 x the load): the
-      gain is found on the sensor chain, its 95 % interval holds 1.05, the validation gap falls by more than
-      80 %, and the notes say how the master ran Sigma2."""
-    c_fmu = str(fmu_path("Oscillator").resolve())
-    py_fmu = build_py_oscillator(tmp_path, state=False)
-    ssd = (DIAGNOSE_STUDY.parent / "system.ssd").read_text().replace("../../fmus/build/Oscillator.fmu", c_fmu)
-    sigma2 = ssd.index('name="Sigma2" source="')
-    (tmp_path / "system.ssd").write_text(ssd[:sigma2] + ssd[sigma2:].replace(c_fmu, py_fmu, 1))
-    (tmp_path / "diagnose.toml").write_text(DIAGNOSE_STUDY.read_text())
-    study = load_study(tmp_path / "diagnose.toml")
-    assert Path(study.artefact_system(study.nominal).fmu_path("Sigma2")).resolve() == Path(py_fmu).resolve()
+
+def oscillator_chain(sigma2: str, sigma0: bool) -> System:
+    """The diagnosis study's pair with Sigma2 from ``sigma2`` and identity sensor and actuator chains; with
+    ``sigma0``, a third oscillator on Sigma1's left end, coupled through connections that are not logged."""
+    c_fmu, params = str(fmu_path("Oscillator").resolve()), {"m": 1.0, "k": 1.0, "c": 0.02}
+    names = (["Sigma0"] if sigma0 else []) + ["Sigma1"]
+    system = System("oscillator chain", [Component(n, c_fmu, dict(params)) for n in names]
+                    + [Component("Sigma2", sigma2, dict(params))], abs_tol=2.22e-15, rel_tol=0.0)
+    for chain, (sent, received) in (("sensor", ("Sigma2.f_left", "Sigma1.F")), ("actuator", ("Sigma1.v", "Sigma2.v_left"))):
+        system.connect(sent, received)
+        system.add_chain(chain, [f"{sent}->{received}"], [ArtefactSpec("gain", {"factor": 1.0}),
+                                                          ArtefactSpec("delay", {"duration": 0.0})])
+    if sigma0:
+        system.connect("Sigma1.f_left", "Sigma0.F")
+        system.connect("Sigma0.v", "Sigma1.v_left")
+    return system
+
+
+def test_a_model_coupled_without_iterations_replays_its_own_record_cut_as_closed(tmp_path):
+    """Three oscillators, Sigma0 - Sigma1 - Sigma2, with Sigma2 the pythonfmu oscillator without FMU state: the
+    master couples the model without iterating. The diagnosis cuts the logged sensor and actuator chains,
+    so {Sigma0, Sigma1} is replayed as a group and Sigma2 alone, driven by its logged actuator velocity, which
+    the one-pass loop (order Sigma2, Sigma1, Sigma0) feeds it at the step's start. On the model's own
+    noise-free record, made by the master, the cut replay must give every compared signal to round-off, as
+    the closed loop does. (With the group iterated and Sigma2 fed the velocity at the step's end, the cut
+    replay missed Sigma1.v by 0.4 % of its sd, and with two oscillators the force reading by 0.8 %.)"""
+    study = python_substructure_study(tmp_path, oscillator_chain(build_py_oscillator(tmp_path, state=False), True),
+                                      ["Sigma2", "Sigma1", "Sigma0"])
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the master's notes, checked below
+        warnings.simplefilter("ignore")  # the master's notes on Sigma2
         clean = make_record(study, Effects(), tmp_path / "clean.csv", seed=3, duration=6.0)
-        gain = Effects([Effect("gain", "chain:sensor", {"factor": 1.05})])
-        cal = make_record(study, gain, tmp_path / "cal.csv", seed=1, duration=6.0, noise=0.01)
-        val = make_record(study, gain, tmp_path / "val.csv", seed=2, duration=6.0, rms=1.5, noise=0.01)
-
     setup = read_setup(study)
     replayer = Replayer(study, setup)
+    assert replayer.groups == [["Sigma0", "Sigma1"], ["Sigma2"]] and not replayer.iterated
     assert replayer.late == {"Sigma2.v_left"}  # read before Sigma1 produces it; Sigma1.F comes from Sigma2
     record = read_record(clean, setup.channels, study.settings.dt, inputs=replayer.inputs)
     for prediction in (replayer.cut(record), replayer.closed_loop(record)):
@@ -358,6 +373,22 @@ def test_a_study_with_a_python_fmu_that_cannot_roll_back_is_replayed_as_its_loop
             measured = record.signals[signal]
             assert np.max(np.abs(prediction[signal] - measured)) <= 1e-12 * np.std(measured), signal
 
+
+def test_a_study_with_a_python_fmu_that_cannot_roll_back_is_diagnosed(tmp_path):
+    """The oscillators' diagnosis study with its physical substructure Sigma2 the pythonfmu oscillator built
+    without FMU state: the master couples it without iterating, and Sigma2 cannot interpolate its inputs
+    either. Records with a +5 % force-sensor gain withheld, made by the master on that model (6 s, 1 % noise;
+    a validation at 1.5 x the load): the gain is found on the sensor chain, its 95 % interval holds 1.05, the
+    validation gap falls by more than 80 %, and the notes say how the master ran Sigma2. (Before its cut
+    replays fed Sigma2 as the loop does, the gain's fit was 1.058 before the bootstrap's bias correction.)"""
+    study = python_substructure_study(tmp_path, oscillator_chain(build_py_oscillator(tmp_path, state=False), False),
+                                      ["Sigma2", "Sigma1"])
+    assert Path(study.artefact_system(study.nominal).fmu_path("Sigma2")).name == "PyOscillator.fmu"
+    gain = Effects([Effect("gain", "chain:sensor", {"factor": 1.05})])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the master's notes, checked below in the diagnosis's
+        cal = make_record(study, gain, tmp_path / "cal.csv", seed=1, duration=6.0, noise=0.01)
+        val = make_record(study, gain, tmp_path / "val.csv", seed=2, duration=6.0, rms=1.5, noise=0.01)
     s = Diagnosis(study, cal, [val], channels=channel_file(tmp_path, ["gain", "delay"])).run().summary
     assert [(x["effect"], x["location"]) for x in s["selected"]] == [("gain", "chain:sensor")]
     factor = s["selected"][0]["parameters"]["factor"]

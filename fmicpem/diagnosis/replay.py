@@ -13,9 +13,9 @@ Two ways to replay (``Replayer``):
   then compared with measurements at its own ports, so a mismatch is localised to a block; a candidate effect
   only needs the blocks it touches re-run. Components still coupled through connections whose received value
   is not logged are replayed together (a "group"). Where the model's closed loop is not iterated (one of
-  its FMUs cannot roll back), an input that a step's single pass reads before it is produced gets its value
-  at the step's start; a cut replay feeds it its log the same way (:attr:`Replayer.late`), so that the
-  model as given replays its own record exactly either way.
+  its FMUs cannot roll back), neither are the groups, and an input that a step's single pass reads before
+  it is produced gets its value at the step's start; a cut replay feeds it its log the same way
+  (:attr:`Replayer.late`), so that the model as given replays its own record exactly either way.
 
 Predictions are dicts ``signal -> values`` on the record's grid; a replay that fails or goes unstable gives
 NaN from the point it stopped, and :func:`residuals` turns those into a large penalty.
@@ -58,9 +58,10 @@ class CutChain:
 
 class Replayer:
     """Replays of ``study``'s nominal system (theta at nominal) against records mapped by ``setup``.
-    :attr:`notes`: how the master adapted to the FMUs in the replays run here (held inputs, non-iterative
-    coupling: :attr:`~fmicpem.master.CoSimulationResult.notes`), each once; :attr:`late`: the logged
-    connection ends that the closed loop feeds a step late (:meth:`_late_ends`)."""
+    :attr:`notes`: how the master adapted to the FMUs in the closed loops run here (held inputs, non-iterative
+    coupling: :attr:`~fmicpem.master.CoSimulationResult.notes`), each once; :attr:`iterated`: whether the
+    master iterates the model's steps (all its FMUs can roll back); :attr:`late`: the logged connection ends
+    that the closed loop feeds a step late (:meth:`_late_ends`)."""
 
     def __init__(self, study: Study, setup: DiagnosisSetup):
         self.study, self.setup = study, setup
@@ -73,6 +74,8 @@ class Replayer:
         cut = {name for ch in self.cut_chains for name in self._connections_of(ch)}
         self.cut_connections = cut
         self.groups = self._groups(cut)
+        self.iterated = all(capabilities(read_description(self.nominal.fmu_path(c.name)))[0]
+                            for c in self.nominal.components)
         self.late = self._late_ends()
         self._drivers: dict[tuple, np.ndarray | bool] = {}  # denoised drivers and chain-input choices, per record
         self.notes: list[str] = []
@@ -130,10 +133,10 @@ class Replayer:
         back (or ``max_iterations`` is 1) the master does not iterate: each step is one pass, and an input
         produced later in that pass (any input, for Jacobi) is read at its value at the step's start, or its
         extrapolation; its cut replays feed it its log so (``late`` of :class:`~fmicpem.master.CoSimulation`)."""
-        s, names = self.study.settings, [c.name for c in self.nominal.components]
-        if s.max_iterations > 1 and all(capabilities(read_description(self.nominal.fmu_path(n)))[0] for n in names):
+        s = self.study.settings
+        if self.iterated and s.iterate and s.max_iterations > 1:
             return set()
-        position = {n: i for i, n in enumerate(s.order or names)}
+        position = {n: i for i, n in enumerate(s.order or [c.name for c in self.nominal.components])}
         return {r for ch in self.cut_chains for sent, r in zip(ch.sent, ch.received)
                 if s.method == "jacobi" or position[r.split(".")[0]] <= position[sent.split(".")[0]]}
 
@@ -157,7 +160,8 @@ class Replayer:
         s = self.study.settings
         own = [r for r in s.record if r.split(".")[0] in order]
         return dataclasses.replace(s, dt=record.dt, t_end=round(record.duration / record.dt) * record.dt,
-                                   order=order, record=list(dict.fromkeys([*own, *record_signals])))
+                                   order=order, record=list(dict.fromkeys([*own, *record_signals])),
+                                   iterate=s.iterate and self.iterated)
 
     def _excitation(self, record: Record, effects: Effects, components: set[str]) -> dict:
         excitation = {k: f for k, f in self.study.excitation.items() if k.split(".")[0] in components}
@@ -168,7 +172,7 @@ class Replayer:
         return excitation
 
     def _run(self, system: System, record: Record, excitation: dict, signals: list[str],
-             late: Iterable[str] = ()) -> Prediction:
+             late: Iterable[str] = (), notes: bool = False) -> Prediction:
         names = [c.name for c in system.components]
         order = [n for n in (self.study.settings.order or names) if n in names]
         ports = {f"{p[0]}.{p[1]}" for c in system.connections for p in (c.start, c.end)} | set(excitation)
@@ -176,7 +180,8 @@ class Replayer:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             result = CoSimulation(system, settings, excitation, late=late).run()
-        self.notes += [note for note in result.notes if note not in self.notes]
+        if notes:
+            self.notes += [note for note in result.notes if note not in self.notes]
         n = len(record.time)
         out = {}
         for s in signals:
@@ -190,7 +195,7 @@ class Replayer:
         """Every compared signal of the whole system driven by the record's inputs, with ``effects``."""
         system = effects.apply(self.nominal)
         names = {c.name for c in system.components}
-        prediction = self._run(system, record, self._excitation(record, effects, names), self.compared)
+        prediction = self._run(system, record, self._excitation(record, effects, names), self.compared, notes=True)
         return self._outputs(record, prediction, effects)
 
     def cut(self, record: Record, effects: Effects = Effects(), base: Prediction | None = None,

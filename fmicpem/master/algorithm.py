@@ -68,6 +68,9 @@ class MasterSettings:
     linear 2 u(t_n) - u(t_n-1), 2 quadratic, 3 cubic; fewer passes on smooth signals (the emulated cut cable:
     2.9, 2.3, 2.0 passes per step for p = 1, 2, 3), more on noisy ones; the same fixed point within the
     tolerances. The first steps use the highest order their history allows.
+    iterate: False computes each step in one pass, as when an FMU cannot roll back, even where all can (the
+    initial loop at t = 0 is still iterated): to replay part of a model that the master couples without
+    iterating as the whole ran.
     """
 
     dt: float
@@ -84,6 +87,7 @@ class MasterSettings:
     aitken: bool = False
     extrapolate: int = 0
     broyden: bool = False
+    iterate: bool = True
 
     def n_steps(self) -> int:
         """Number of synchronisation steps; ValueError if a setting is out of range."""
@@ -151,6 +155,9 @@ class CoSimulation:
         if fixed:
             notes.append(f"non-iterative coupling: {', '.join(fixed)} cannot get/set its FMU state, so each step "
                          "is computed in one pass (max_iterations applies only to the initial loop at t = 0)")
+        elif not self.settings.iterate and w.sources:
+            notes.append("non-iterative coupling: each step is computed in one pass (settings.iterate = false; "
+                         "max_iterations applies only to the initial loop at t = 0)")
         if self.settings.hold_inputs:
             notes.append("inputs are held at their latest value over each step (settings.hold_inputs)")
         else:
@@ -233,7 +240,7 @@ class _Loop:
             self._instances.append(FMUInstance(w.paths[comp.name], comp.name, w.parameters[comp.name]))
             self.slaves[comp.name] = Slave(self._instances[-1], w.inputs[comp.name], w.outputs[comp.name],
                                            s.hold_inputs)
-        self.iterative = all(sl.rollback for sl in self.slaves.values())
+        self.iterative = s.iterate and all(sl.rollback for sl in self.slaves.values())
         self.order = [self.slaves[n] for n in w.order]
         self.chains, groups = self._chains(system, w, s.seed)
         n_conn = len(system.connections)
