@@ -117,6 +117,34 @@ def test_simulate_writes_signals_and_a_summary(tmp_path, capsys):
     assert {"Sigma2.f_left", "Sigma1.F", "Sigma1.v", "Sigma2.v_left", "Sigma2.v", "iterations"} <= set(signals)
 
 
+def test_simulate_and_evaluate_run_a_system_packed_as_an_ssp_archive(tmp_path, capsys):
+    """The oscillators' system written as an .ssp with the Oscillator FMU inside (both components use it): a
+    run of it gives the .ssd's signals bitwise, and a study whose ``system`` is the .ssp evaluates as the
+    bundled study does (the FMU is extracted from the archive for the run)."""
+    import pandas as pd
+
+    from fmicpem.fmu import fmu_path
+    from fmicpem.system import read_ssd, write_ssp
+
+    system = read_ssd(SYSTEM)
+    for component in system.components:
+        component.source = "resources/Oscillator.fmu"
+    write_ssp(system, tmp_path / "system.ssp", fmus={"Sigma1": fmu_path("Oscillator")})
+    runs = {}
+    for name, path in (("ssd", SYSTEM), ("ssp", tmp_path / "system.ssp")):
+        assert main(["simulate", str(path), "--stop-time", "0.5", "--excite", "Sigma2.F=step:value=2",
+                     "--out", str(tmp_path / name), "--quiet"]) == 0
+        runs[name] = pd.read_csv(tmp_path / name / "signals.csv", index_col="time").drop(columns="residual")
+    pd.testing.assert_frame_equal(runs["ssp"], runs["ssd"], check_exact=True)
+    capsys.readouterr()
+    study = tmp_path / "study.toml"
+    study.write_text(STUDY.read_text().replace('system = "system.ssd"', 'system = "system.ssp"'))
+    for path in (STUDY, study):
+        assert main(["evaluate", str(path), "--theta", THESIS_THETA, "--stop-time", "2", "--json"]) == 0
+        runs[path] = json.loads(capsys.readouterr().out)
+    assert runs[study] == runs[STUDY]
+
+
 @pytest.mark.parametrize("argv, message", [
     (["evaluate", str(STUDY), "--theta", "1,2"], "theta needs 4 finite values"),
     (["evaluate", str(STUDY), "--theta", "a,b,c,d"], "not comma-separated numbers"),

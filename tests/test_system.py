@@ -344,18 +344,22 @@ def test_fmu_checks_fmi2_constant_parameter(tmp_path: Path) -> None:
 
 
 def test_fmu_checks_inside_ssp_archive(tmp_path: Path) -> None:
-    """A system read from an .ssp checks the FMUs packed in the archive; fmu_path says to extract it first."""
+    """A system read from an .ssp checks the FMUs packed in the archive, and fmu_path gives each one extracted
+    (the member's bytes, under its path in the archive); a source the archive lacks is named."""
     system = fmu_system(tmp_path)
     for component in system.components:
         component.source = "resources/model.fmu"
     system.write(tmp_path / "pair.ssp", fmus={"a": tmp_path / "model.fmu"})
     back = read_ssd(tmp_path / "pair.ssp")
     back.validate(check_fmus=True)
+    path = back.fmu_path("a")
+    assert path.as_posix().endswith("/resources/model.fmu") and path == back.fmu_path("b")
+    assert path.read_bytes() == (tmp_path / "model.fmu").read_bytes()
     back.component("b").source = "resources/other.fmu"
     with pytest.raises(SystemDescriptionError, match=r"pair\.ssp!resources/other\.fmu \(component 'b'\): cannot"):
         back.validate(check_fmus=True)
-    with pytest.raises(SystemDescriptionError, match=r"component 'a': its FMU is inside .*pair\.ssp; extract"):
-        back.fmu_path("a")
+    with pytest.raises(SystemDescriptionError, match=r"component 'b': .*pair\.ssp!resources/other\.fmu: no such file"):
+        back.fmu_path("b")
 
 
 def test_component_path_resolution(tmp_path: Path) -> None:

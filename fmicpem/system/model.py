@@ -21,6 +21,7 @@ from urllib.request import url2pathname
 import numpy as np
 
 from fmicpem.artefacts.spec import ArtefactSpec
+from fmicpem.system.archive import extracted
 
 Value = float | int | bool | str
 
@@ -198,11 +199,16 @@ class System:
                 self.rel_tol if c.rel_tol is None else c.rel_tol)
 
     def fmu_path(self, component: str) -> Path:
-        """Absolute path of a component's FMU, relative sources taken from the folder of :attr:`origin`."""
+        """Absolute path of a component's FMU, relative sources taken from the folder of :attr:`origin`; for a
+        system read from an ``.ssp``, the FMU packed in it, extracted (:func:`.archive.extracted`)."""
         if self.origin is not None and zipfile.is_zipfile(self.origin):
-            raise SystemDescriptionError(
-                f"component '{component}': its FMU is inside {self.origin}; extract the archive and read "
-                f"its SystemStructure.ssd to get files")
+            c = self.component(component)
+            member = c.archive_member()
+            try:
+                return extracted(self.origin, member)
+            except KeyError:
+                raise SystemDescriptionError(f"component '{component}': {self.origin}!{member}: no such file in "
+                                             "the archive") from None
         return self.component(component).path(self.origin.parent if self.origin else None)
 
     def emulated(self) -> System:
