@@ -96,6 +96,19 @@ def test_denoise_keeps_the_band_and_removes_noise():
     assert np.std(filtered - clean) > 0  # and not by returning the clean signal
 
 
+def test_denoise_on_a_short_record_does_not_take_a_noise_bin_for_its_band():
+    """A 6 s record (1200 samples: one Welch segment, whose noise bins scatter as chi-square with 2 degrees of
+    freedom) of lines at 0.5 and 2 Hz plus 1 % noise, over 200 noise seeds: the band's top must be the 2 Hz
+    line (cut-off 3 x 2 Hz, give or take a bin) every time. With a bar of ten times the floor, a noise bin
+    passed in 6 of the 200 and put the cut-off at up to 54 Hz."""
+    dt = 5e-3
+    t = np.arange(1200) * dt
+    clean = np.sin(2 * np.pi * 0.5 * t) + 0.5 * np.sin(2 * np.pi * 2.0 * t + 1)
+    cutoffs = [denoise(clean + 0.01 * np.random.default_rng(seed).standard_normal(len(t)), dt)[1]
+               for seed in range(200)]
+    assert all(c is not None and 5.5 < c < 7.5 for c in cutoffs), sorted(c or 0 for c in cutoffs)[-5:]
+
+
 def test_cut_replay_localises_a_withheld_actuator_delay(study, tmp_path):
     """Closed loop, the delay spoils every signal; with the logged connections cut only the actuator chain's
     output differs, and adding the true delay makes the replay match the record to rounding."""

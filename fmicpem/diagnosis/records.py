@@ -22,6 +22,8 @@ import pandas as pd
 
 MAX_INPUT_GAP = 10  # samples of an input channel that may be interpolated over
 FLOOR_BANDS = 8  # bands of the upper half of the spectrum whose median mean PSD is the noise floor (_spectrum)
+WELCH_SEGMENT = 4096  # samples per Welch segment (_spectrum; half overlapping)
+BAND_FALSE_ALARM = 1e-3  # chance that a driving log's noise alone lifts one bin of its spectrum into the band
 
 
 class RecordError(ValueError):
@@ -144,14 +146,26 @@ def denoise(values: np.ndarray, dt: float, margin: float = 3.0) -> tuple[np.ndar
     low-pass (scipy ``sosfiltfilt``) cuts at ``margin`` times the band's top (attenuation below 2e-4 inside
     the band). Returns the signal and the cut-off [Hz], or the signal unchanged and None when there is no
     noise floor (a noise-free record) or the band reaches 80 % of the Nyquist frequency.
+
+    Where the spectrum averages few Welch segments, ten times the floor is not enough: a noise-only bin of
+    one segment scatters as chi-square with 2 degrees of freedom and passes it with probability e^-10, one
+    bin in 22 000, so a 6 s record (1200 samples, 600 bins) put 6 of 200 band tops far above the band. The
+    bar is therefore the larger of ten times the floor and the level that all the noise bins together pass
+    with probability :data:`BAND_FALSE_ALARM` (chi-square with 2 K degrees of freedom for K segments). It
+    is above ten times only for records of one segment (fewer than 1.5 :data:`WELCH_SEGMENT` samples).
     """
+    from scipy import stats
+
     nyquist = 0.5 / dt
     if len(values) < 64 or not np.all(np.isfinite(values)):
         return values, None
     f, psd, floor = _spectrum(values, dt)
     if floor <= 1e-12 * float(psd.max()):
         return values, None
-    above = np.flatnonzero(psd > 10 * floor)
+    segment = min(len(values), WELCH_SEGMENT)
+    dof = 2 * (1 + (len(values) - segment) // (segment - segment // 2))
+    bar = max(10.0, float(stats.chi2.isf(BAND_FALSE_ALARM / len(psd), dof)) / dof)
+    above = np.flatnonzero(psd > bar * floor)
     cutoff = margin * f[above[-1]] if len(above) else 0.8 * nyquist
     if cutoff >= 0.8 * nyquist:
         return values, None
@@ -179,7 +193,7 @@ def _spectrum(values: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, fl
     from scipy import signal
 
     v = values[np.isfinite(values)]
-    f, psd = signal.welch(v, fs=1 / dt, nperseg=min(len(v), 4096))
+    f, psd = signal.welch(v, fs=1 / dt, nperseg=min(len(v), WELCH_SEGMENT))
     bands = [b for b in np.array_split(psd[f > 0.25 / dt], FLOOR_BANDS) if len(b)]
     return f, psd, float(np.median([b.mean() for b in bands]))
 
