@@ -18,15 +18,15 @@ import fmpy
 import numpy as np
 import pytest
 
+from fmicpem.artefacts import ArtefactSpec
 from fmicpem.diagnosis.effects import Effect, Effects
 from fmicpem.diagnosis.engine import Diagnosis
-from fmicpem.fmu import fmu_path
-from fmicpem.fmu.instance import FMUInstance
-from fmicpem.master import CoSimulation, MasterSettings
 from fmicpem.diagnosis.records import read_record
 from fmicpem.diagnosis.replay import Replayer
 from fmicpem.diagnosis.setup import read_setup
-from fmicpem.artefacts import ArtefactSpec
+from fmicpem.fmu import fmu_path
+from fmicpem.fmu.instance import FMUInstance
+from fmicpem.master import CoSimulation, MasterSettings
 from fmicpem.study import Study, load_study
 from fmicpem.system import write_ssd
 from fmicpem.system.model import Component, System

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import io
 import math
 import zipfile
 from collections import Counter
@@ -148,14 +147,10 @@ def _settable(variable) -> bool:
 
 def _check_fmu(system: System, component: Component) -> None:
     archive = system.origin if system.origin and zipfile.is_zipfile(system.origin) else None
-    where = f"{archive}!{component.source}" if archive else str(system.fmu_path(component.name))
-    label = f"FMU {where} (component '{component.name}')"
-    try:
-        if archive:
-            with zipfile.ZipFile(archive) as zf:
-                fmu = io.BytesIO(zf.read(component.archive_member()))
-        else:
-            fmu = where
+    label = f"FMU {archive}!{component.source}" if archive else f"FMU {system.fmu_path(component.name)}"
+    label += f" (component '{component.name}')"
+    try:  # a packed FMU is read where fmu_path extracts it, as the runs read it
+        fmu = str(system.fmu_path(component.name))
         variables = {v.name: v for v in read_model_description(fmu, validate=False).modelVariables}
     except Exception as error:  # missing file, not a zip, no or broken modelDescription.xml
         raise SystemDescriptionError(f"{label}: cannot read the model description: {error}") from None
