@@ -279,17 +279,38 @@ def test_simulated_loss_records_are_searched_with_the_records_threshold(study, t
     assert np.exp(process.statistics(theta)[0]) < 0.9 * count, count
 
 
-def test_the_loss_process_solve_recovers_from_a_misleading_start(tmp_path):
+def test_an_event_counts_as_found_on_a_drawn_loss_where_they_share_a_step():
+    """simulate_loss counts only the events found on a drawn loss (one found elsewhere is a loss of the
+    measured record that its search missed). on_drawn against a brute-force overlap of the steps covered,
+    on 200 random sets of disjoint drawn losses and of found events, and with no loss drawn."""
+    from fmicpem.diagnosis.loss import on_drawn
+
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        starts = np.sort(rng.choice(np.arange(1, 300), 10, replace=False))
+        lengths = np.minimum(np.diff(np.append(starts, 310)), rng.integers(1, 8, 10))  # disjoint
+        covered = np.zeros(400, bool)
+        for s, n in zip(starts, lengths):
+            covered[s:s + n] = True
+        found, found_lengths = rng.integers(1, 320, 15), rng.integers(1, 10, 15)
+        expected = [covered[s:s + n].any() for s, n in zip(found, found_lengths)]
+        assert on_drawn(found, found_lengths, starts, lengths).tolist() == expected
+    assert not on_drawn(np.array([5]), np.array([3]), np.zeros(0, int), np.zeros(0, int)).any()
+
+
+def test_the_loss_process_corrects_the_events_found_by_the_share_found_in_simulated_records(tmp_path):
     """The suite's oscillator signal loss (0.5 % per step, rate 10 1/s) on a 60 s record at 1 % noise with
-    seed 13, as ``benchmarks/loss_process_seeds.py --noise 0.01`` makes it. The finite-difference Jacobian
-    at the parameters as found moves few simulated events and misleads: with it held fixed (a chord-Newton
-    solve, before commit 0cf637a) the estimates ended at -31 % and -36 %. The Broyden solve updates the
-    Jacobian with every step's change and takes only steps that bring the statistics closer: both within
-    15 % of the truth (measured +9 % and -6.5 %), the statistics matched, and the intervals hold the truth."""
+    seed 13, as ``benchmarks/loss_process_seeds.py --noise 0.01`` makes it. The search finds fewer losses
+    than the record holds; LossProcess divides the events found by the share found (in number and in mean
+    length) of losses drawn in closed-loop simulated records, at its own estimate. Checked: the fixed point
+    is reached (the estimate moves less than LOSS_TOLERANCE at the last step), the estimate is the record's
+    events so corrected by the ratios at it, both parameters are within 15 % of the truth (measured +13 %
+    and -8 %; the Broyden solve this replaced gave +9 % and -6.5 %, a chord-Newton one -31 % and -36 %) and
+    their intervals hold the truth."""
     import dataclasses
 
     from fmicpem.diagnosis import synthetic
-    from fmicpem.diagnosis.loss import LOSS_TOLERANCE, LossProcess, signal_loss_fits
+    from fmicpem.diagnosis.loss import LOSS_TOLERANCE, LossProcess, loss_parameters, signal_loss_fits
     from fmicpem.diagnosis.synthetic.generator import generate_record
 
     case = dataclasses.replace(synthetic.case("actuator_signal_loss", "oscillator"), seed=13, duration=60.0,
@@ -302,6 +323,11 @@ def test_the_loss_process_solve_recovers_from_a_misleading_start(tmp_path):
     process = LossProcess(objective, Effects(), fit, seed=13)
     estimate = process.run()
     assert process.mismatch < LOSS_TOLERANCE
+    theta = np.log([estimate["probability"]["value"], estimate["rate"]["value"]])
+    found, length = np.exp(process.statistics(theta))  # found / drawn, in number and in mean length
+    corrected = loss_parameters(fit.events / found, process.lengths.mean() / length, len(objective.record.time) - 1,
+                                study.settings.dt)
+    assert np.allclose(np.log(corrected), theta, atol=LOSS_TOLERANCE), (corrected, np.exp(theta))
     for name, true in (("probability", 0.005), ("rate", 10.0)):
         value = estimate[name]
         assert abs(value["value"] / true - 1) < 0.15 and value["low"] <= true <= value["high"], (name, value)

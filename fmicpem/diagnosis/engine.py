@@ -204,16 +204,17 @@ class Diagnosis:
         process = LossProcess(workers.objective, others, fit, seed, workers.simulate_losses)
         p = process.run()
         if p is None:
-            fit.note += (f"; the {process.runs} simulated records could not correct them (their statistics did "
-                         "not change with the parameters)")
+            fit.note += (f"; the {process.runs} simulated records could not correct them (the search found no "
+                         "drawn loss in them, or their ratios gave no interval)")
             return
         fit.x = np.array([p[n]["value"] for n in fit.candidate.names])
         fit.interval = np.array([[p[n]["low"], p[n]["high"]] for n in fit.candidate.names])
-        fit.note = (f"{fit.events} loss events found in the calibration record; probability and rate from "
-                    f"{process.runs} closed-loop simulated records (indirect inference, seed {seed})")
+        fit.note = (f"{fit.events} loss events found in the calibration record; probability and rate of them "
+                    f"corrected by the share found of the losses drawn in {process.runs} closed-loop simulated "
+                    f"records (indirect inference, seed {seed})")
         if process.mismatch >= LOSS_TOLERANCE:
-            fit.note += (f"; their statistics still differ from the record's by {process.mismatch:.1%} (ln) after "
-                         f"{LOSS_STEPS} steps")
+            fit.note += (f"; the estimate still moved by {process.mismatch:.1%} (ln) at the last of {LOSS_STEPS} "
+                         "steps")
 
     def _noise_bootstrap(self, workers: Workers, objective: Objective, selected: list[Fit], rows: list[dict],
                          fixed: Effects) -> NoiseDraws:

@@ -13,14 +13,16 @@ The search misses short losses and those while the signal hardly moves, and the 
 easier to see (the command runs away from the held value). So the events found are not a fair sample of
 the loss process: its parameters (``probability`` per step, ``rate`` = 1 / mean duration) are estimated
 for a selected loss by :class:`LossProcess`, which runs the same search on records simulated by the
-closed loop with losses drawn at trial parameters (indirect inference). A candidate that is not selected
-reports the parameters as found (events per step, 1 / mean found duration).
+closed loop with losses drawn at trial parameters and divides the record's events by the share of the
+drawn ones found there (indirect inference). A candidate that is not selected reports the parameters of
+the events as found (:func:`loss_parameters`).
 
 A drift, the other random effect, is in :mod:`.drift`.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -59,9 +61,19 @@ class Holds:
         return hold_effect(self.location, self.starts, self.lengths, self.dt)
 
     def found_parameters(self) -> tuple[float, float]:
-        """(events found per step, 1 / their mean duration [1/s]): the loss process as found, missed losses
-        not counted (:class:`LossProcess` corrects for them)."""
-        return len(self.starts) / self.n_steps, 1 / (float(np.mean(self.lengths) - 0.5) * self.dt)
+        """(probability per step, rate [1/s]) of the events as found (:func:`loss_parameters`): the loss
+        process as found, missed losses not counted (:class:`LossProcess` corrects for them)."""
+        return loss_parameters(len(self.starts), float(np.mean(self.lengths)), self.n_steps, self.dt)
+
+
+def loss_parameters(events: float, mean_length: float, n_steps: int, dt: float) -> tuple[float, float]:
+    """The maximum-likelihood (probability per step, rate [1/s]) of a ``signal_loss`` process that drew
+    ``events`` losses covering ``mean_length`` steps on average in a run of ``n_steps``: losses / steps at
+    which one could start, and ``-ln(1 - 1 / mean_length) / dt`` (a duration in whole steps, ``ceil(d /
+    dt)`` with d exponential, is geometric). A mean length below 1 + 1e-9 steps is taken as that, and
+    the probability is at most 1."""
+    mean_length = max(mean_length, 1 + 1e-9)
+    return events / max(n_steps - events * (mean_length - 1), events), -math.log1p(-1 / mean_length) / dt
 
 
 def hold_noise(record: Record, signals: list[str], scales: dict[str, float]) -> float:
@@ -141,39 +153,55 @@ def signal_loss_fits(objective: Objective, fixed: Effects, locations: list[str])
                   realisation=Effects([holds.effect()]), realise=realise)
         fit.events = len(holds.starts)
         fit.note = (f"{fit.events} loss events found in the calibration record; probability and rate as found "
-                    "(events per step, 1 / mean duration), missed losses not counted")
+                    "(as from a realisation of those events alone), missed losses not counted")
         fits.append(fit)
     return fits
 
 
-LOSS_SIMULATIONS = 3  # closed-loop simulated records per evaluation of the found events' statistics
-LOSS_TOLERANCE = 0.02  # the statistics (in ln) must match the record's this closely
-LOSS_STEPS = 6  # Broyden steps at most
+LOSS_SIMULATIONS = 3  # closed-loop simulated records per evaluation of the search's detection ratios
+LOSS_TOLERANCE = 0.02  # the estimates (in ln) must move less than this at the last step
+LOSS_STEPS = 6  # fixed-point steps at most
 
 
 def simulate_loss(objective: Objective, others: Effects, base: Prediction, location: str, probability: float,
-                  rate: float, seed: np.random.SeedSequence, noise: float) -> np.ndarray:
-    """The lengths [steps] of the events :func:`detect_holds` finds at ``location`` in one record simulated
-    with a loss realisation drawn at (``probability``, ``rate``) from ``seed`` by the ``signal_loss`` block:
-    ``record + closed(others + drawn) - base``, ``base`` the closed loop with the events found in the record
-    (see :class:`LossProcess`), each event priced with ``noise`` (the record's)."""
+                  rate: float, seed: np.random.SeedSequence, noise: float) -> tuple[np.ndarray, np.ndarray]:
+    """The lengths [steps] of the events :func:`detect_holds` finds at ``location`` on a drawn loss, in one
+    record simulated with a loss realisation drawn at (``probability``, ``rate``) from ``seed`` by the
+    ``signal_loss`` block, and the lengths of the events drawn. The record is ``record + closed(others +
+    drawn) - base``, ``base`` the closed loop with the events found in the record (see
+    :class:`LossProcess`); each event is priced with ``noise`` (the record's). An event found where no loss
+    was drawn is one of the record's own losses that its search missed (the record keeps them) and is left
+    out: the measured record's search cannot find those twice."""
     rep, record = objective.replayer, objective.record
     block = SignalLoss(min(probability, 0.5), rate)  # a trial step may overshoot; the block needs < 1
     block.positions(record.dt, len(record.time) - 1, seed)
-    starts, steps = (np.array(v, int) for v in zip(*block.events)) if block.events else ([], [])
+    starts, steps = (np.array(v, int) for v in zip(*block.events)) if block.events else (np.zeros(0, int),) * 2
     closed = rep.closed_loop(record, others + [hold_effect(location, starts, steps, record.dt)])
     signals = {s: v + closed[s] - base[s] if s in closed else v for s, v in record.signals.items()}
     simulated = Record(None, record.time, signals, record.columns)
-    return detect_holds(simulated, rep.cut(simulated, others), objective.last_stage(location), objective.scales,
-                        location, objective.mask, noise=noise).lengths
+    found = detect_holds(simulated, rep.cut(simulated, others), objective.last_stage(location), objective.scales,
+                         location, objective.mask, noise=noise)
+    return found.lengths[on_drawn(found.starts, found.lengths, starts, steps)], steps
+
+
+def on_drawn(starts: np.ndarray, lengths: np.ndarray, drawn_starts: np.ndarray,
+             drawn_lengths: np.ndarray) -> np.ndarray:
+    """Which events (start steps, steps covered) share a step with one of the drawn losses (sorted and
+    disjoint, as :attr:`~fmicpem.artefacts.blocks.SignalLoss.events` lists them)."""
+    if not len(drawn_starts):
+        return np.zeros(len(starts), bool)
+    ends = starts + lengths
+    last = np.maximum(np.searchsorted(drawn_starts, ends) - 1, 0)  # the last drawn loss to start before the end
+    return (drawn_starts[last] < ends) & (drawn_starts[last] + drawn_lengths[last] > starts)
 
 
 @dataclass
 class LossProcess:
     """The parameters of the loss process behind a selected signal loss ``fit``, on top of the other
-    selected effects ``others``: those at which the search of :func:`detect_holds`, run on records the
-    closed loop simulates with losses drawn from the ``signal_loss`` artefact, finds as many events with
-    the same mean length as in the record (indirect inference; see the module docstring).
+    selected effects ``others``: the events found in the record, corrected by the share of drawn losses
+    that the search of :func:`detect_holds` finds, in number and in mean length, in records the closed
+    loop simulates with losses drawn from the ``signal_loss`` artefact (indirect inference; see the module
+    docstring).
 
     A simulated record is the measured one plus what the closed loop changes when the found events are
     replaced by a drawn realisation (:func:`simulate_loss`), so it keeps the record's own noise and the
@@ -185,17 +213,22 @@ class LossProcess:
     level. With each simulated record's own level, the probability of ten 400 s records came out 11 % low
     on average, against 7 % with the record's: ``python benchmarks/loss_process_seeds.py``.)
 
+    The correction divides the record's statistics by ratios (found / drawn) measured on simulated records,
+    rather than matching them to the simulated records' own statistics: the drawn realisations' sampling
+    error then cancels where the search finds most losses (on a noise-free record it finds nearly all),
+    and the estimate is about as close to the record's realisation as the search is (docs/diagnosis.md,
+    Limits).
+
     Draws: :data:`LOSS_SIMULATIONS` records from ``SeedSequence(seed)``, the same for every trial (common
-    random numbers: the statistics are a deterministic function of the parameters, whichever process
-    computes them). ``simulate``: runs a list of :func:`simulate_loss` argument tuples (without the
-    objective) and returns their results in order (default: here, one after the other; the engine passes
-    its workers')."""
+    random numbers: the ratios are a deterministic function of the parameters, whichever process computes
+    them). ``simulate``: runs a list of :func:`simulate_loss` argument tuples (without the objective) and
+    returns their results in order (default: here, one after the other; the engine passes its workers')."""
 
     objective: Objective
     others: Effects
     fit: Fit
     seed: int = 0
-    simulate: Callable[[list[tuple]], list[np.ndarray]] | None = None
+    simulate: Callable[[list[tuple]], list[tuple[np.ndarray, np.ndarray]]] | None = None
     simulations: int = LOSS_SIMULATIONS
 
     def __post_init__(self) -> None:
@@ -209,63 +242,63 @@ class LossProcess:
         self.mismatch = float("nan")  # set by run
 
     def statistics(self, log_theta: np.ndarray) -> np.ndarray:
-        """ln(events found per record), ln(their mean length [steps]) over the simulated records at
-        ln(probability, rate)."""
+        """ln(events found / events drawn), ln(their mean length found / drawn) over the simulated records at
+        ln(probability, rate), pooled (-inf where none is found)."""
         probability, rate = np.exp(log_theta)
         tasks = [(self.others, self.base, self.location, probability, rate, child, self.noise)
                  for child in np.random.SeedSequence(self.seed).spawn(self.simulations)]
-        found = (self.simulate or (lambda ts: [simulate_loss(self.objective, *t) for t in ts]))(tasks)
+        results = (self.simulate or (lambda ts: [simulate_loss(self.objective, *t) for t in ts]))(tasks)
         self.runs += len(tasks)
-        lengths = np.concatenate(found)
-        return np.log([max(len(lengths) / len(found), 0.5 / len(found)), lengths.mean() if len(lengths) else 1.0])
+        found, drawn = (np.concatenate(r) for r in zip(*results))
+        if not len(found) or not len(drawn):
+            return np.full(2, -np.inf)
+        return np.log([len(found) / len(drawn), found.mean() / drawn.mean()])
+
+    def _parameters(self, log_ratios: np.ndarray) -> np.ndarray:
+        """ln(probability, rate) of the record's events divided by the detection ratios exp(``log_ratios``)."""
+        n_steps, dt = len(self.objective.record.time) - 1, self.objective.record.dt
+        events, mean = self.fit.events / np.exp(log_ratios[0]), self.lengths.mean() / np.exp(log_ratios[1])
+        return np.log(loss_parameters(events, mean, n_steps, dt))
 
     def run(self) -> dict[str, dict] | None:
         """``probability`` and ``rate`` [1/s] with 95 % intervals (``value``, ``low``, ``high``); None when
-        the simulated statistics do not depend on them (a singular Jacobian, at the start or at the end).
+        the search finds no drawn loss in the simulated records, or the intervals' sensitivity is singular.
 
-        A Broyden solve in ln(probability, rate), from the parameters as found, with a forward-difference
-        Jacobian J of :meth:`statistics` to start; each step (at most 1 in ln) updates J with the change it
-        saw and is taken only if it brings the statistics closer to the record's. At most
-        :data:`LOSS_STEPS` steps, until they match within :data:`LOSS_TOLERANCE`; ``mismatch`` is left at
-        the largest difference in ln where it stopped. (The start's J comes from steps of 0.3 in ln that
-        add or remove a few simulated events, and on a short noisy record it was near singular: a fixed J
-        then swung between two points, and 3 of 20 100 s active-truncation records at 1 % ended 41-96 %
-        off in a parameter.) Intervals by the delta method, through the last J, whose secants span the
-        larger steps of the solve: the record's count Poisson (var ln n = 1 / n), its mean length a sample
-        mean (var = var(L) / (n mean(L)^2)), both inflated by 1 + 1 / simulations for the simulations' own
-        error."""
-        n = self.fit.events
-        target = np.log([n, self.lengths.mean()])
-        theta = np.log(self.fit.x)
-        now = self.statistics(theta)
-        jac = np.empty((2, 2))
-        for j in range(2):
-            step = theta.copy()
-            step[j] += 0.3
-            jac[:, j] = (self.statistics(step) - now) / 0.3
-        if abs(np.linalg.det(jac)) < 1e-3:
-            return None  # the simulated statistics do not respond to the parameters: nothing to invert
+        A fixed-point iteration in ln(probability, rate) from the parameters as found: the detection ratios
+        of :meth:`statistics` at the current estimate correct the record's events (:meth:`_parameters`),
+        until the estimate moves less than :data:`LOSS_TOLERANCE`, for :data:`LOSS_STEPS` steps at most;
+        the ratios change little with the parameters, so the steps shrink fast. ``mismatch`` is left at the
+        last step's largest move in ln.
 
-        def off(statistics: np.ndarray) -> float:
-            return float(np.max(np.abs(statistics - target)))
-
+        Intervals by the delta method, theta = P(x - rho(theta)) with x = ln(events found, their mean
+        length), rho the ln ratios and P the map of :func:`loss_parameters`: d theta = (I + P' R)^-1 P' dx,
+        R = d rho / d theta by forward differences of 0.3 in ln (the ratios fall where the search misses
+        more, e.g. at a higher rate, which widens the intervals). The count Poisson (var ln n = 1 / n: the
+        realisation's count, thinned by the search), plus the ratio's own error over the simulated records'
+        events, binomial; the mean length a sample mean (var = var(L) / (n mean(L)^2)), inflated by 1 + 1 /
+        simulations for the ratio's error."""
+        theta = self._parameters(np.zeros(2))
         for _ in range(LOSS_STEPS):
-            if off(now) < LOSS_TOLERANCE:
+            at, ratios = theta, self.statistics(theta)
+            if not np.all(np.isfinite(ratios)):
+                return None
+            new = self._parameters(ratios)
+            self.mismatch, theta = float(np.max(np.abs(new - theta))), new
+            if self.mismatch < LOSS_TOLERANCE:
                 break
-            try:
-                step = np.clip(np.linalg.solve(jac, target - now), -1.0, 1.0)
-            except np.linalg.LinAlgError:
-                break
-            new = self.statistics(theta + step)
-            jac = jac + np.outer(new - now - jac @ step, step) / (step @ step)  # Broyden: J step = the change seen
-            if off(new) < off(now):
-                theta, now = theta + step, new
-        self.mismatch = off(now)
+        moved = [self.statistics(at + step) for step in np.eye(2) * 0.3]
+        if not np.all(np.isfinite([ratios, *moved])):
+            return None
+        slope = np.column_stack([(m - ratios) / 0.3 for m in moved])  # R
+        jac = np.column_stack([(self._parameters(ratios - h) - self._parameters(ratios + h)) / 2e-6
+                               for h in np.eye(2) * 1e-6])  # P': d ln(probability, rate) / d ln(count, length)
         try:
-            inverse = np.linalg.inv(jac)
+            sensitivity = np.linalg.solve(np.eye(2) + jac @ slope, jac)
         except np.linalg.LinAlgError:
-            return None  # the last J is singular: no interval can be had from it
-        covariance = np.diag([1 / n, np.var(self.lengths) / (n * self.lengths.mean() ** 2)])
-        sd = np.sqrt(np.diag(inverse @ covariance @ inverse.T) * (1 + 1 / self.simulations))
+            return None
+        n = self.fit.events
+        variance = np.diag([1 / n + abs(1 - np.exp(ratios[0])) / (n * self.simulations),
+                            np.var(self.lengths) / (n * self.lengths.mean() ** 2) * (1 + 1 / self.simulations)])
+        sd = np.sqrt(np.diag(sensitivity @ variance @ sensitivity.T))
         return {name: {"value": float(np.exp(t)), "low": float(np.exp(t - 1.96 * e)),
                        "high": float(np.exp(t + 1.96 * e))} for name, t, e in zip(("probability", "rate"), theta, sd)}

@@ -10,6 +10,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from fmicpem.diagnosis.drift import drift_rate_bias
+from fmicpem.diagnosis.loss import loss_parameters
 from fmicpem.diagnosis.synthetic.cases import SyntheticCase
 from fmicpem.diagnosis.synthetic.generator import record_realisation
 from fmicpem.diagnosis.synthetic.scoring import true_keys
@@ -76,10 +77,10 @@ def loss_estimate(events: Sequence[tuple[int, int]], n_steps: int, dt: float) ->
     """Probability per step and rate [1/s] of a signal-loss process from its ``events`` (start step, steps
     covered; :attr:`fmicpem.artefacts.blocks.SignalLoss.events`) in a run of ``n_steps``: losses / steps at
     which one could start, and ``-ln(1 - losses / covered steps) / dt`` (durations in whole steps,
-    ``ceil(d / dt)``, are geometric); the rate is NaN without events."""
+    ``ceil(d / dt)``, are geometric; :func:`~fmicpem.diagnosis.loss.loss_parameters`); the rate is NaN
+    without events."""
     if not events:
         return {"probability": 0.0, "rate": math.nan}
     covered = sum(m for _, m in events)
-    return {"probability": len(events) / (n_steps - covered + len(events)),
-            "rate": -math.log(1 - len(events) / covered) / dt}
+    return dict(zip(("probability", "rate"), loss_parameters(len(events), covered / len(events), n_steps, dt)))
 
