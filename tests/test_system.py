@@ -345,7 +345,8 @@ def test_fmu_checks_fmi2_constant_parameter(tmp_path: Path) -> None:
 
 def test_fmu_checks_inside_ssp_archive(tmp_path: Path) -> None:
     """A system read from an .ssp checks the FMUs packed in the archive, and fmu_path gives each one extracted
-    (the member's bytes, under its path in the archive); a source the archive lacks is named."""
+    (the member's bytes, under its path in the archive); a source the archive lacks is named once, in one line,
+    by validation as by fmu_path, and a packed file that is no FMU is named with its component."""
     system = fmu_system(tmp_path)
     for component in system.components:
         component.source = "resources/model.fmu"
@@ -356,10 +357,17 @@ def test_fmu_checks_inside_ssp_archive(tmp_path: Path) -> None:
     assert path.as_posix().endswith("/resources/model.fmu") and path == back.fmu_path("b")
     assert path.read_bytes() == (tmp_path / "model.fmu").read_bytes()
     back.component("b").source = "resources/other.fmu"
-    with pytest.raises(SystemDescriptionError, match=r"pair\.ssp!resources/other\.fmu \(component 'b'\): cannot"):
-        back.validate(check_fmus=True)
-    with pytest.raises(SystemDescriptionError, match=r"component 'b': .*pair\.ssp!resources/other\.fmu: no such file"):
-        back.fmu_path("b")
+    missing = r"component 'b': .*pair\.ssp!resources/other\.fmu: no such file"
+    for check in (lambda: back.validate(check_fmus=True), lambda: back.fmu_path("b")):
+        with pytest.raises(SystemDescriptionError, match=missing) as error:
+            check()
+        assert str(error.value).count("other.fmu") == 1 and "\n" not in str(error.value)  # one line, the member once
+    (tmp_path / "broken.fmu").write_bytes(b"not a zip")
+    system.write(tmp_path / "broken.ssp", fmus={"a": tmp_path / "broken.fmu"})
+    broken = read_ssd(tmp_path / "broken.ssp")
+    unreadable = r"broken\.ssp!resources/model\.fmu \(component 'a'\): cannot read the model description"
+    with pytest.raises(SystemDescriptionError, match=unreadable):
+        broken.validate(check_fmus=True)
 
 
 def test_component_path_resolution(tmp_path: Path) -> None:

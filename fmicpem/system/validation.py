@@ -149,8 +149,8 @@ def _check_fmu(system: System, component: Component) -> None:
     archive = system.origin if system.origin and zipfile.is_zipfile(system.origin) else None
     label = f"FMU {archive}!{component.source}" if archive else f"FMU {system.fmu_path(component.name)}"
     label += f" (component '{component.name}')"
-    try:  # a packed FMU is read where fmu_path extracts it, as the runs read it
-        fmu = str(system.fmu_path(component.name))
+    fmu = str(system.fmu_path(component.name))  # a packed FMU is read where fmu_path extracts it, as runs read it
+    try:
         variables = {v.name: v for v in read_model_description(fmu, validate=False).modelVariables}
     except Exception as error:  # missing file, not a zip, no or broken modelDescription.xml
         raise SystemDescriptionError(f"{label}: cannot read the model description: {error}") from None
