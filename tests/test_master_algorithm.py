@@ -210,6 +210,29 @@ def test_iterate_false_computes_each_step_in_one_pass_after_an_iterated_initial_
     assert np.max(np.abs(one_pass["Sigma2.v"] - iterated["Sigma2.v"])) > 1e-6
 
 
+def test_a_step_computed_in_one_pass_is_not_relaxed():
+    """Relaxation and Broyden turn a pass's outputs into the next pass's inputs; a step computed in one pass
+    has no next pass, so they must leave it alone. Before, its outputs were relaxed into the next step's
+    start, which filtered the coupling: with relaxation 0.5 the one-pass run (settings.iterate = False)
+    differed from the unrelaxed one by 1.1 % of the sd of Sigma2.v, and with max_iterations = 1 by 2.9 % of
+    that of Sigma1.F. Now they agree to round-off (the initial loop is iterated to the tolerance, relaxed or
+    not) and bitwise with max_iterations = 1; the note says the settings act only at t = 0."""
+    system = oscillators()
+    system.components[0].parameters["v0"] = 1.0  # Sigma1 moves at t = 0: the initial loop needs passes
+    cases = [({"iterate": False}, {"relaxation": 0.5}), ({"iterate": False}, {"relaxation": 0.5, "aitken": True}),
+             ({"iterate": False}, {"relaxation": 0.5, "broyden": True}), ({"max_iterations": 1}, {"relaxation": 0.5})]
+    for base, accelerated in cases:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            plain = CoSimulation(system, settings(dt=1e-2, **base), STEP).run()
+            run = CoSimulation(system, settings(dt=1e-2, **base, **accelerated), STEP).run()
+        for name in ("Sigma2.v", "Sigma1.F"):
+            error = np.max(np.abs(run[name] - plain[name]))
+            assert error == 0.0 if "max_iterations" in base else error < 1e-12 * np.std(plain[name]), (base, name)
+        if "iterate" in base:
+            assert "max_iterations, relaxation and broyden apply only to the initial loop" in run.notes[0]
+
+
 def test_initial_algebraic_loop_at_t0():
     """Lines 1-3: with the spring of Sigma2 stretched at t = 0 (x0 = 0.3), Sigma1 receives f_left(0) = k x0 at
     t = 0 already, and the received value equals the sent one (no artefact)."""

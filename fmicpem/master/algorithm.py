@@ -60,7 +60,9 @@ class MasterSettings:
     the iterates, u_in <- u_in + omega (u_out - u_in) (1: none, the thesis's Algorithm 1); aitken: adapt
     omega at every pass by Aitken's Delta^2 rule on the residual scaled by the tolerances (starting from
     ``relaxation``). Relaxation changes the path to the fixed point, not the fixed point: it makes
-    iterations converge where two substructures of similar impedance meet (e.g. a cable cut in two).
+    iterations converge where two substructures of similar impedance meet (e.g. a cable cut in two). A step
+    computed in one pass (non-iterative coupling, or max_iterations = 1) is not relaxed: there is no next
+    pass to feed, and relaxing its outputs would filter the coupled signals.
     broyden: Newton iterations on the iteration variables with a Broyden Jacobian carried across steps
     (fmicpem.master.acceleration.Broyden; about 3 passes per step on the cut cable, against 3.7 with Aitken).
     extrapolate: start each step's iterations from the polynomial extrapolation of order p = extrapolate
@@ -151,14 +153,17 @@ class CoSimulation:
 
     def _notes(self) -> list[str]:
         w, notes = self.wiring, []
+        s = self.settings
         fixed = [n for n in w.order if not w.capabilities[n][0]]
+        accelerated = s.relaxation < 1 or s.aitken or s.broyden
+        only = "max_iterations, relaxation and broyden apply" if accelerated else "max_iterations applies"
         if fixed:
             notes.append(f"non-iterative coupling: {', '.join(fixed)} cannot get/set its FMU state, so each step "
-                         "is computed in one pass (max_iterations applies only to the initial loop at t = 0)")
-        elif not self.settings.iterate and w.sources:
-            notes.append("non-iterative coupling: each step is computed in one pass (settings.iterate = false; "
-                         "max_iterations applies only to the initial loop at t = 0)")
-        if self.settings.hold_inputs:
+                         f"is computed in one pass ({only} only to the initial loop at t = 0)")
+        elif not s.iterate and w.sources:
+            notes.append(f"non-iterative coupling: each step is computed in one pass (settings.iterate = false; "
+                         f"{only} only to the initial loop at t = 0)")
+        if s.hold_inputs:
             notes.append("inputs are held at their latest value over each step (settings.hold_inputs)")
         else:
             held = [n for n in w.order if w.inputs[n] and not w.capabilities[n][1]]
@@ -408,7 +413,7 @@ class _Loop:
                     converged = False
             if converged:
                 break
-            if self.relax is not None:
+            if self.relax is not None and passes > 1:  # one pass: no next pass to feed, nothing to relax
                 self.relax.update(k, u_next, previous)
             previous[:] = u_next
         u_now[:] = u_next
