@@ -259,24 +259,55 @@ def test_signal_loss_events_are_found_and_their_parameters_estimated(study, tmp_
 
 
 def test_simulated_loss_records_are_searched_with_the_records_threshold(study, tmp_path):
-    """LossProcess prices the events of every simulated record with the measured record's noise level
-    (hold_noise), not with each simulated record's own: on a noise-free record that level is the
-    high-frequency content of the record's own losses, which changes from one realisation to the next, and
-    with each record's own the probability came out low (docs/diagnosis.md, Limits). Checked on a
-    noise-free record: the process holds the record's level, and its statistics follow the price it holds
-    (a hundred times the price finds fewer events in the same simulated records)."""
+    """LossProcess prices the events of every simulated record with one noise level, the measured record's
+    (hold_noise), not with each simulated record's own: that changes from one realisation to the next where
+    losses set it, and with each record's own the probability came out low (docs/diagnosis.md, Limits).
+    Checked on a record with 1 % noise, whose residual after the found holds is not much quieter than the
+    record (so the search is not repeated): the process holds the record's level, and its ratios follow
+    the price it holds (a hundred times the price finds fewer of the drawn losses)."""
     from fmicpem.diagnosis.loss import LossProcess, hold_noise, signal_loss_fits
 
     loss = Effect("signal_loss", "chain:actuator", {"probability": 0.005, "rate": 10.0})
     objective = _objective(study, make_record(study, Effects([loss]), tmp_path / "r.csv", seed=1, duration=30,
-                                              noise=0.0))
+                                              noise=0.01))
     (fit,) = signal_loss_fits(objective, Effects(), ["chain:actuator"])
     process = LossProcess(objective, Effects(), fit, seed=0)
+    assert not process.quiet and process.events == fit.events
     assert process.noise == hold_noise(objective.record, objective.last_stage("chain:actuator"), objective.scales)
     theta = np.log(fit.x)
     count = np.exp(process.statistics(theta)[0])
     process.noise *= 100
     assert np.exp(process.statistics(theta)[0]) < 0.9 * count, count
+
+
+def test_a_noise_free_records_losses_are_searched_again_at_the_residuals_noise_level(tmp_path):
+    """On a noise-free record the noise level that prices a loss event is the high-frequency content of the
+    losses themselves, so the search misses the small ones (38 of the 54 that the suite's 60 s oscillator
+    record holds). The residual left by the found holds is far quieter: LossProcess searches the record
+    again at its level until it stops falling, and then holds the realisation's events: their probability
+    and rate, as from a realisation (loss_parameters), within 3 % of what the record's realisation holds
+    (realised_parameters; measured: 54 events, both to every digit), where those found at the record's
+    level are 30 % and 23 % low."""
+    import dataclasses
+
+    from fmicpem.diagnosis import synthetic
+    from fmicpem.diagnosis.loss import QUIET, LossProcess, hold_noise, loss_parameters, signal_loss_fits
+    from fmicpem.diagnosis.synthetic.generator import generate_record
+
+    case = dataclasses.replace(synthetic.case("actuator_signal_loss", "oscillator"), duration=60.0, noise=0.0)
+    study = case.load_study()
+    path = generate_record(study, case.effects, tmp_path / "r.csv", excitation=case.calibration.excitation(study),
+                           noise=0.0, seed=case.seed, duration=60.0)
+    objective = _objective(study, path)
+    (fit,) = signal_loss_fits(objective, Effects(), ["chain:actuator"])
+    process = LossProcess(objective, Effects(), fit, seed=0)
+    record_level = hold_noise(objective.record, objective.last_stage("chain:actuator"), objective.scales)
+    assert process.quiet and process.noise < QUIET * record_level and process.events > fit.events
+    (realised,) = synthetic.realised_parameters(case).values()
+    again = loss_parameters(process.events, process.lengths.mean(), len(objective.record.time) - 1, study.settings.dt)
+    for name, value, first in zip(("probability", "rate"), again, fit.x):
+        assert abs(value / realised[name] - 1) < 0.03, (name, value, first, realised[name])
+    assert fit.x[0] < 0.8 * realised["probability"]  # at the record's level the search misses many losses
 
 
 def test_an_event_counts_as_found_on_a_drawn_loss_where_they_share_a_step():
@@ -325,7 +356,7 @@ def test_the_loss_process_corrects_the_events_found_by_the_share_found_in_simula
     assert process.mismatch < LOSS_TOLERANCE
     theta = np.log([estimate["probability"]["value"], estimate["rate"]["value"]])
     found, length = np.exp(process.statistics(theta))  # found / drawn, in number and in mean length
-    corrected = loss_parameters(fit.events / found, process.lengths.mean() / length, len(objective.record.time) - 1,
+    corrected = loss_parameters(process.events / found, process.lengths.mean() / length, len(objective.record.time) - 1,
                                 study.settings.dt)
     assert np.allclose(np.log(corrected), theta, atol=LOSS_TOLERANCE), (corrected, np.exp(theta))
     for name, true in (("probability", 0.005), ("rate", 10.0)):

@@ -209,9 +209,11 @@ class Diagnosis:
             return
         fit.x = np.array([p[n]["value"] for n in fit.candidate.names])
         fit.interval = np.array([[p[n]["low"], p[n]["high"]] for n in fit.candidate.names])
-        fit.note = (f"{fit.events} loss events found in the calibration record; probability and rate of them "
-                    f"corrected by the share found of the losses drawn in {process.runs} closed-loop simulated "
-                    f"records (indirect inference, seed {seed})")
+        quiet = (f" ({process.events} when searched again at the noise level of the residual they leave, "
+                 "which is far below the record's)") if process.quiet else ""
+        fit.note = (f"{fit.events} loss events found in the calibration record{quiet}; probability and rate of "
+                    f"them corrected by the share found of the losses drawn in {process.runs} closed-loop "
+                    f"simulated records (indirect inference, seed {seed})")
         if process.mismatch >= LOSS_TOLERANCE:
             fit.note += (f"; the estimate still moved by {process.mismatch:.1%} (ln) at the last of {LOSS_STEPS} "
                          "steps")

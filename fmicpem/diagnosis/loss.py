@@ -161,6 +161,16 @@ def signal_loss_fits(objective: Objective, fixed: Effects, locations: list[str])
 LOSS_SIMULATIONS = 3  # closed-loop simulated records per evaluation of the search's detection ratios
 LOSS_TOLERANCE = 0.02  # the estimates (in ln) must move less than this at the last step
 LOSS_STEPS = 6  # fixed-point steps at most
+QUIET = 0.1  # a residual this much quieter (in sigma^2) than the record: its noise level was set by its losses
+QUIET_FLOOR = 1e-6  # ... and the residual's level is taken as at least this fraction of the record's
+QUIET_STEPS = 4  # searches again at most
+
+
+def residual_noise(objective: Objective, effects: Effects, signals: list[str]) -> float:
+    """sigma^2 as :func:`hold_noise`, of the residual of ``signals`` against their cut replay with ``effects``."""
+    predicted = objective.prediction(effects)
+    return sum((noise_level(objective.record.signals[s] - predicted[s], objective.record.dt) /
+                objective.scales[s]) ** 2 for s in signals)
 
 
 def simulate_loss(objective: Objective, others: Effects, base: Prediction, location: str, probability: float,
@@ -213,6 +223,14 @@ class LossProcess:
     level. With each simulated record's own level, the probability of ten 400 s records came out 11 % low
     on average, against 7 % with the record's: ``python benchmarks/loss_process_seeds.py``.)
 
+    Where the residual left by the found holds is :data:`QUIET` times quieter than that level (a
+    noise-free record), the level is the residual's, and the record is searched again with it, until it
+    stops falling (``quiet``; at most :data:`QUIET_STEPS` times, and not below :data:`QUIET_FLOOR` of the
+    record's level). On such a record the search then finds nearly every loss (54 events on a 60 s
+    oscillator record whose realisation holds 54, against 38), so the ratios are near 1 and the estimate
+    near the realisation's. The events used are those (``events``, ``lengths``); the fit's realisation,
+    which the diagnosis replays, stays the one found at the record's level.
+
     The correction divides the record's statistics by ratios (found / drawn) measured on simulated records,
     rather than matching them to the simulated records' own statistics: the drawn realisations' sampling
     error then cancels where the search finds most losses (on a noise-free record it finds nearly all),
@@ -234,10 +252,21 @@ class LossProcess:
     def __post_init__(self) -> None:
         hold = self.fit.realisation.items[0]
         self.location = hold.location
-        self.lengths = np.rint(np.asarray(hold.params["durations"]) / self.objective.record.dt + 0.5).astype(int)
-        self.base = self.objective.replayer.closed_loop(self.objective.record, self.others + [hold])
-        self.noise = hold_noise(self.objective.record, self.objective.last_stage(self.location),
-                                self.objective.scales)
+        record, scales = self.objective.record, self.objective.scales
+        signals = self.objective.last_stage(self.location)
+        self.noise = hold_noise(record, signals, scales)
+        self.events = self.fit.events
+        self.lengths = np.rint(np.asarray(hold.params["durations"]) / record.dt + 0.5).astype(int)
+        self.quiet = False  # whether the events were searched again at the residual's noise level
+        for _ in range(QUIET_STEPS):
+            level = max(residual_noise(self.objective, self.others + [hold], signals), QUIET_FLOOR * self.noise)
+            if not level < QUIET * self.noise:
+                break
+            self.noise, self.quiet = level, True
+            holds = detect_holds(record, self.objective.prediction(self.others), signals, scales, self.location,
+                                 self.objective.mask, noise=level)
+            hold, self.events, self.lengths = holds.effect(), len(holds.starts), holds.lengths
+        self.base = self.objective.replayer.closed_loop(record, self.others + [hold])
         self.runs = 0
         self.mismatch = float("nan")  # set by run
 
@@ -257,7 +286,7 @@ class LossProcess:
     def _parameters(self, log_ratios: np.ndarray) -> np.ndarray:
         """ln(probability, rate) of the record's events divided by the detection ratios exp(``log_ratios``)."""
         n_steps, dt = len(self.objective.record.time) - 1, self.objective.record.dt
-        events, mean = self.fit.events / np.exp(log_ratios[0]), self.lengths.mean() / np.exp(log_ratios[1])
+        events, mean = self.events / np.exp(log_ratios[0]), self.lengths.mean() / np.exp(log_ratios[1])
         return np.log(loss_parameters(events, mean, n_steps, dt))
 
     def run(self) -> dict[str, dict] | None:
@@ -296,7 +325,7 @@ class LossProcess:
             sensitivity = np.linalg.solve(np.eye(2) + jac @ slope, jac)
         except np.linalg.LinAlgError:
             return None
-        n = self.fit.events
+        n = self.events
         variance = np.diag([1 / n + abs(1 - np.exp(ratios[0])) / (n * self.simulations),
                             np.var(self.lengths) / (n * self.lengths.mean() ** 2) * (1 + 1 / self.simulations)])
         sd = np.sqrt(np.diag(sensitivity @ variance @ sensitivity.T))
