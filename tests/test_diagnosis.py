@@ -229,6 +229,20 @@ def _objective(study, path: Path) -> Objective:
     return Objective(rep, rec, scales(rec, rep.compared))
 
 
+def _suite_loss_record(tmp_path: Path, seed: int, noise: float):
+    """The suite's oscillator signal loss (0.5 % per step, rate 10 1/s) with a 60 s calibration record of
+    ``seed`` and ``noise``, as ``benchmarks/loss_process_seeds.py`` makes it: (case, study, objective)."""
+    from fmicpem.diagnosis import synthetic
+    from fmicpem.diagnosis.synthetic.generator import generate_record
+
+    case = dataclasses.replace(synthetic.case("actuator_signal_loss", "oscillator"), seed=seed, duration=60.0,
+                               noise=noise)
+    study = case.load_study()
+    path = generate_record(study, case.effects, tmp_path / "r.csv", excitation=case.calibration.excitation(study),
+                           noise=noise, seed=seed, duration=60.0)
+    return case, study, _objective(study, path)
+
+
 def test_signal_loss_events_are_found_and_their_parameters_estimated(study, tmp_path):
     """A withheld loss process on the actuator (0.5 % per 5 ms step, mean 0.1 s): hold events are found on
     the actuator chain only and explain most of its residual. The search misses short losses, so the
@@ -288,17 +302,10 @@ def test_a_noise_free_records_losses_are_searched_again_at_the_residuals_noise_l
     and rate, as from a realisation (loss_parameters), within 3 % of what the record's realisation holds
     (realised_parameters; measured: 54 events, both to every digit), where those found at the record's
     level are 30 % and 23 % low."""
-    import dataclasses
-
     from fmicpem.diagnosis import synthetic
     from fmicpem.diagnosis.loss import QUIET, LossProcess, hold_noise, loss_parameters, signal_loss_fits
-    from fmicpem.diagnosis.synthetic.generator import generate_record
 
-    case = dataclasses.replace(synthetic.case("actuator_signal_loss", "oscillator"), duration=60.0, noise=0.0)
-    study = case.load_study()
-    path = generate_record(study, case.effects, tmp_path / "r.csv", excitation=case.calibration.excitation(study),
-                           noise=0.0, seed=case.seed, duration=60.0)
-    objective = _objective(study, path)
+    case, study, objective = _suite_loss_record(tmp_path, seed=0, noise=0.0)  # the suite's own record
     (fit,) = signal_loss_fits(objective, Effects(), ["chain:actuator"])
     process = LossProcess(objective, Effects(), fit, seed=0)
     record_level = hold_noise(objective.record, objective.last_stage("chain:actuator"), objective.scales)
@@ -338,18 +345,9 @@ def test_the_loss_process_corrects_the_events_found_by_the_share_found_in_simula
     events so corrected by the ratios at it, both parameters are within 15 % of the truth (measured +13 %
     and -8 %; the Broyden solve this replaced gave +9 % and -6.5 %, a chord-Newton one -31 % and -36 %) and
     their intervals hold the truth."""
-    import dataclasses
-
-    from fmicpem.diagnosis import synthetic
     from fmicpem.diagnosis.loss import LOSS_TOLERANCE, LossProcess, loss_parameters, signal_loss_fits
-    from fmicpem.diagnosis.synthetic.generator import generate_record
 
-    case = dataclasses.replace(synthetic.case("actuator_signal_loss", "oscillator"), seed=13, duration=60.0,
-                               noise=0.01)
-    study = case.load_study()
-    path = generate_record(study, case.effects, tmp_path / "r.csv", excitation=case.calibration.excitation(study),
-                           noise=0.01, seed=13, duration=60.0)
-    objective = _objective(study, path)
+    _, study, objective = _suite_loss_record(tmp_path, seed=13, noise=0.01)
     (fit,) = signal_loss_fits(objective, Effects(), ["chain:actuator"])
     process = LossProcess(objective, Effects(), fit, seed=13)
     estimate = process.run()

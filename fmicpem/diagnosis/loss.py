@@ -76,10 +76,13 @@ def loss_parameters(events: float, mean_length: float, n_steps: int, dt: float) 
     return events / max(n_steps - events * (mean_length - 1), events), -math.log1p(-1 / mean_length) / dt
 
 
-def hold_noise(record: Record, signals: list[str], scales: dict[str, float]) -> float:
+def hold_noise(record: Record, signals: list[str], scales: dict[str, float],
+               predicted: dict[str, np.ndarray] | None = None) -> float:
     """sigma^2 of an event's price in :func:`detect_holds`: the sum over ``signals`` of their noise levels
-    (:func:`~.records.noise_level`) squared, each in units of its error scale."""
-    return sum((noise_level(record.signals[s], record.dt) / scales[s]) ** 2 for s in signals)
+    (:func:`~.records.noise_level`) squared, each in units of its error scale; with ``predicted``, of their
+    residuals against it."""
+    return sum((noise_level(record.signals[s] - (0.0 if predicted is None else predicted[s]), record.dt) /
+                scales[s]) ** 2 for s in signals)
 
 
 def detect_holds(record: Record, predicted: dict[str, np.ndarray], signals: list[str], scales: dict[str, float],
@@ -164,13 +167,6 @@ LOSS_STEPS = 6  # fixed-point steps at most
 QUIET = 0.1  # a residual this much quieter (in sigma^2) than the record: its noise level was set by its losses
 QUIET_FLOOR = 1e-6  # ... and the residual's level is taken as at least this fraction of the record's
 QUIET_STEPS = 4  # searches again at most
-
-
-def residual_noise(objective: Objective, effects: Effects, signals: list[str]) -> float:
-    """sigma^2 as :func:`hold_noise`, of the residual of ``signals`` against their cut replay with ``effects``."""
-    predicted = objective.prediction(effects)
-    return sum((noise_level(objective.record.signals[s] - predicted[s], objective.record.dt) /
-                objective.scales[s]) ** 2 for s in signals)
 
 
 def simulate_loss(objective: Objective, others: Effects, base: Prediction, location: str, probability: float,
@@ -259,7 +255,8 @@ class LossProcess:
         self.lengths = np.rint(np.asarray(hold.params["durations"]) / record.dt + 0.5).astype(int)
         self.quiet = False  # whether the events were searched again at the residual's noise level
         for _ in range(QUIET_STEPS):
-            level = max(residual_noise(self.objective, self.others + [hold], signals), QUIET_FLOOR * self.noise)
+            residual = hold_noise(record, signals, scales, self.objective.prediction(self.others + [hold]))
+            level = max(residual, QUIET_FLOOR * self.noise)
             if not level < QUIET * self.noise:
                 break
             self.noise, self.quiet = level, True
