@@ -165,7 +165,7 @@ LOSS_SIMULATIONS = 3  # closed-loop simulated records per evaluation of the sear
 LOSS_TOLERANCE = 0.02  # the estimates (in ln) must move less than this at the last step
 LOSS_STEPS = 6  # fixed-point steps at most
 QUIET = 0.1  # a residual this much quieter (in sigma^2) than the record: its noise level was set by its losses
-QUIET_FLOOR = 1e-6  # ... and the residual's level is taken as at least this fraction of the record's
+QUIET_FLOOR = 1e-6  # ... and each search's level is at least this fraction of the one it replaces
 QUIET_STEPS = 4  # searches again at most
 
 
@@ -221,8 +221,8 @@ class LossProcess:
 
     Where the residual left by the found holds is :data:`QUIET` times quieter than that level (a
     noise-free record), the level is the residual's, and the record is searched again with it, until it
-    stops falling (``quiet``; at most :data:`QUIET_STEPS` times, and not below :data:`QUIET_FLOOR` of the
-    record's level). On such a record the search then finds nearly every loss (54 events on a 60 s
+    stops falling (``quiet``; at most :data:`QUIET_STEPS` times, each level at least :data:`QUIET_FLOOR`
+    of the one before it). On such a record the search then finds nearly every loss (54 events on a 60 s
     oscillator record whose realisation holds 54, against 38), so the ratios are near 1 and the estimate
     near the realisation's. The events used are those (``events``, ``lengths``); the fit's realisation,
     which the diagnosis replays, stays the one found at the record's level.
