@@ -10,6 +10,7 @@ reason of a failure is not lost). Every message is one line.
 from __future__ import annotations
 
 import atexit
+import functools
 import itertools
 import shutil
 import tempfile
@@ -76,10 +77,20 @@ def read_description(path: str | Path) -> ModelDescription:
 
     FMUError (one line) if the file is missing, is not a zip archive, has an unsafe entry name, has no
     readable modelDescription.xml, is neither FMI 2.0 nor FMI 3.0, or does not support Co-Simulation.
+    Read once per file version (path, modification time and size) and shared: a diagnosis replays a model
+    hundreds of times, and every run would read each FMU's description twice. Do not modify it.
     """
     path = Path(path)
     if not path.is_file():
         raise FMUError(f"{path}: FMU file not found")
+    stat = path.stat()
+    return _checked_description(path, str(path.resolve()), stat.st_mtime_ns, stat.st_size)
+
+
+@functools.lru_cache(maxsize=256)
+def _checked_description(path: Path, resolved: str, mtime_ns: int, size: int) -> ModelDescription:
+    """:func:`read_description` of one file version (``resolved``, ``mtime_ns``, ``size`` are the cache key;
+    messages name ``path`` as given). A failure raises and is not cached."""
     try:
         with zipfile.ZipFile(path) as archive:
             _check_members(path, archive)

@@ -213,15 +213,17 @@ class _Node:
                  dt: float, late: np.ndarray | None = None, extrapolate: int = 0):
         self.slave, self.inputs, self.direct, self.groups = slave, inputs, direct, groups
         self.n_coupled, self.has_inputs, self.ramped = len(inputs), bool(slave.input_names), False
-        # excited inputs, as Python lists per step: the values held over step n (row n + 1; row 0 at t = 0), and
-        # where a ramp over step n starts (u(t_n)) with its slope [unit/s]; ``late`` columns as CoSimulation says
+        # excited inputs, as one Python list per input (a list per step would make thousands of small containers
+        # per run, whose allocation sets off the garbage collector: it took 90 % of building them): the values
+        # held over step n (entry n + 1; entry 0 at t = 0), and where a ramp over step n starts (u(t_n)) with
+        # its slope [unit/s]; ``late`` columns as CoSimulation says
         self.exc = self.exc_start = self.exc_slopes = None
         if exc is not None:
             fed = exc.copy()
             if late is not None and late.any():
                 fed[:, late] = _non_iterative_feed(exc[:, late], extrapolate)
-            self.exc, self.exc_start = fed.tolist(), exc[:-1].tolist()
-            self.exc_slopes = ((fed[1:] - exc[:-1]) / dt).tolist()
+            self.exc, self.exc_start = fed.T.tolist(), exc[:-1].T.tolist()
+            self.exc_slopes = ((fed[1:] - exc[:-1]) / dt).T.tolist()
 
 
 class _Loop:
@@ -330,12 +332,12 @@ class _Loop:
                 for j in range(len(slopes)):
                     slopes[j] = 0.0
             if node.exc is not None:
-                row = node.exc[n] if not stepping else node.exc_start[n] if ramped else node.exc[n + 1]
-                for j, v in enumerate(row, m):
-                    values[j] = v
+                columns, k = (node.exc, n) if not stepping else (node.exc_start, n) if ramped else (node.exc, n + 1)
+                for j, column in enumerate(columns, m):
+                    values[j] = column[k]
                 if ramped:
-                    for j, v in enumerate(node.exc_slopes[n], m):
-                        slopes[j] = v
+                    for j, column in enumerate(node.exc_slopes, m):
+                        slopes[j] = column[n]
 
     def _pass(self, t: float, k_out: int, ramp: list[float], stepping: bool) -> None:
         """One pass over the slaves in order: set inputs, step, read, propagate into ``u_next``."""
