@@ -194,6 +194,20 @@ def test_read_description_gives_one_line_errors(tmp_path):
         read_description(tmp_path / "nope.fmu")
 
 
+def test_an_fmu_replaced_at_the_same_path_is_read_again(tmp_path):
+    """read_description keeps one description per file version: a file written over with another FMU (or
+    broken) is read again, not served from the cache."""
+    path = tmp_path / "model.fmu"
+    shutil.copy(fmu_path("Oscillator"), path)
+    assert read_description(path).coSimulation.modelIdentifier == "Oscillator"
+    assert read_description(path) is read_description(path)  # the same file version: read once
+    shutil.copy(fmu_path("CableSegment"), path)
+    assert read_description(path).coSimulation.modelIdentifier == "CableSegment"
+    path.write_bytes(b"not a zip")
+    with pytest.raises(FMUError, match="not an FMU"):
+        read_description(path)
+
+
 LOGGING = """
 import gc, fmpy
 from fmicpem.fmu import fmu_path
