@@ -164,6 +164,7 @@ def signal_loss_fits(objective: Objective, fixed: Effects, locations: list[str])
 LOSS_SIMULATIONS = 3  # closed-loop simulated records per evaluation of the search's detection ratios
 LOSS_TOLERANCE = 0.02  # the estimates (in ln) must move less than this at the last step
 LOSS_STEPS = 6  # fixed-point steps at most
+SLOPE_STEP = 0.3  # in ln(probability, rate): the half-step of the central differences of the ratios' slopes
 QUIET = 0.1  # a residual this much quieter (in sigma^2) than the record: its noise level was set by its losses
 QUIET_FLOOR = 1e-6  # ... and each search's level is at least this fraction of the one it replaces
 QUIET_STEPS = 4  # searches again at most
@@ -298,11 +299,13 @@ class LossProcess:
 
         Intervals by the delta method, theta = P(x - rho(theta)) with x = ln(events found, their mean
         length), rho the ln ratios and P the map of :func:`loss_parameters`: d theta = (I + P' R)^-1 P' dx,
-        R = d rho / d theta by forward differences of 0.3 in ln (the ratios fall where the search misses
-        more, e.g. at a higher rate, which widens the intervals). The count Poisson (var ln n = 1 / n: the
-        realisation's count, thinned by the search), plus the ratio's own error over the simulated records'
-        events, binomial; the mean length a sample mean (var = var(L) / (n mean(L)^2)), inflated by 1 + 1 /
-        simulations for the ratio's error."""
+        R = d rho / d theta by central differences of :data:`SLOPE_STEP` in ln (the ratios fall where the
+        search misses more, e.g. at a higher rate, which widens the intervals). On twenty 100 s
+        active-truncation records at 1 % noise, whose estimates scatter by 20 % and 19 %, the intervals imply
+        22 % and 19 % (forward differences: 28 % and 23 %; docs/diagnosis.md, Limits). The count Poisson
+        (var ln n = 1 / n: the realisation's count, thinned by the search), plus the ratio's own error over
+        the simulated records' events, binomial; the mean length a sample mean (var = var(L) / (n
+        mean(L)^2)), inflated by 1 + 1 / simulations for the ratio's error."""
         theta = self._parameters(np.zeros(2))
         for _ in range(LOSS_STEPS):
             at, ratios = theta, self.statistics(theta)
@@ -312,10 +315,10 @@ class LossProcess:
             self.mismatch, theta = float(np.max(np.abs(new - theta))), new
             if self.mismatch < LOSS_TOLERANCE:
                 break
-        moved = [self.statistics(at + step) for step in np.eye(2) * 0.3]
-        if not np.all(np.isfinite([ratios, *moved])):
+        up, down = ([self.statistics(at + sign * step) for step in np.eye(2) * SLOPE_STEP] for sign in (1, -1))
+        if not np.all(np.isfinite([ratios, *up, *down])):
             return None
-        slope = np.column_stack([(m - ratios) / 0.3 for m in moved])  # R
+        slope = np.column_stack([(u - d) / (2 * SLOPE_STEP) for u, d in zip(up, down)])  # R
         jac = np.column_stack([(self._parameters(ratios - h) - self._parameters(ratios + h)) / 2e-6
                                for h in np.eye(2) * 1e-6])  # P': d ln(probability, rate) / d ln(count, length)
         try:
